@@ -66,6 +66,7 @@ def test_data_order_rejects_impossible_batches():
 @pytest.mark.parametrize("field, value, message", [
     ("agent", "transfuser", "agent"), ("batch_size", 0, "batch_size"), ("warmup_steps", -1, "warmup_steps"),
     ("precision", "fp16", "precision"), ("min_lr", 1.0, "min_lr"), ("warmup_steps", 5000, "warmup_steps"),
+    ("ema_decay", 1.0, "ema_decay"),
 ])
 def test_bad_config_is_a_value_error_naming_the_field(field, value, message):
     with pytest.raises(ValueError, match=message):
@@ -102,3 +103,37 @@ def test_save_atomic_never_leaves_a_partial_file(tmp_path, monkeypatch):
         save_atomic({"step": 2}, path)
     monkeypatch.undo()
     assert torch.load(path)["step"] == 1  # the previous checkpoint survives intact
+
+
+def test_weight_average_follows_the_warmed_up_decay_and_swaps_back():
+    from mojito.train import WeightAverage
+
+    model = torch.nn.Linear(3, 2)
+    with torch.no_grad():
+        model.weight.fill_(0.0)
+    ema = WeightAverage(model, decay=0.5)
+    expected = torch.zeros_like(model.weight)
+    for n, value in enumerate([1.0, 2.0, 4.0], start=1):
+        with torch.no_grad():
+            model.weight.fill_(value)
+        ema.update(model)
+        d = min(0.5, (1 + n) / (10 + n))
+        expected = d * expected + (1 - d) * value
+    assert torch.allclose(ema.shadow["weight"], expected)
+    with ema.swapped_in(model):
+        assert torch.allclose(model.weight, expected)
+    assert torch.all(model.weight == 4.0)  # the trained weights are back
+
+
+def test_checkpoint_with_ema_plans_with_the_average(tmp_path):
+    from test_train_helpers import run_config, synthetic_status_dataset
+
+    from mojito.agents import load_checkpoint_model
+    from mojito.train import train
+
+    result = train(run_config(str(tmp_path), "ego_mlp", ema_decay=0.9), synthetic_status_dataset(16), progress=False)
+    ckpt = torch.load(result.checkpoint, weights_only=False)
+    assert ckpt["ema_updates"] == 6
+    loaded = load_checkpoint_model(str(result.checkpoint)).state_dict()
+    assert all(torch.equal(loaded[k], ckpt["model"][k]) for k in loaded)
+    assert any(not torch.equal(ckpt["model"][k], ckpt["trained"][k]) for k in loaded)

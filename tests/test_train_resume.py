@@ -39,12 +39,14 @@ def _data(agent: str) -> ListDataset:
 
 
 def _config(out: str, agent: str, resume: bool = False):
+    # MOJITO keeps a weight average (EMA), so its resumption must restore the average as well
     return run_config(out, agent, max_steps=STEPS, warmup_steps=3, checkpoint_every=1, resume=resume,
-                      batch_size=4, micro_batch_size=2)
+                      batch_size=4, micro_batch_size=2, ema_decay=0.9 if agent == "mojito" else 0.0)
 
 
 def _weights(out: Path) -> dict[str, torch.Tensor]:
-    return torch.load(out / "checkpoint.pt", weights_only=False)["model"]
+    ckpt = torch.load(out / "checkpoint.pt", weights_only=False)
+    return {**ckpt["model"], **{f"trained.{k}": v for k, v in ckpt.get("trained", {}).items()}}
 
 
 def _logged_step(out: Path) -> int:

@@ -65,6 +65,7 @@ class TrainConfig:
     warmup_steps: int = 100
     max_steps: int = 2000
     grad_clip: float = 1.0  # max global grad norm; 0 disables (the reference has none)
+    ema_decay: float = 0.0  # exponential moving average of the weights, used for evaluation and plans; 0 = off
     precision: str = "auto"  # "auto" (bf16 autocast on GPU, fp32 on CPU) | "fp32" | "bf16"
     # bookkeeping
     out: str = "runs/train"
@@ -90,6 +91,8 @@ class TrainConfig:
         for name in ("warmup_steps", "micro_batch_size", "eval_every", "val_batches", "num_workers"):
             if getattr(self, name) < 0:
                 raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
+        if not 0.0 <= self.ema_decay < 1.0:
+            raise ValueError(f"ema_decay must be in [0, 1), got {self.ema_decay}")
         if self.min_lr < 0 or self.lr < 0 or self.weight_decay < 0 or self.grad_clip < 0:
             raise ValueError("lr, min_lr, weight_decay and grad_clip must be >= 0")
         if self.warmup_steps >= self.max_steps:
@@ -264,6 +267,44 @@ class _CsvLog:
             csv.DictWriter(f, self.columns, extrasaction="ignore").writerow(row)
 
 
+class WeightAverage:
+    """The exponential moving average of a model's floating-point parameters and buffers (DiT keeps one too).
+
+    Plans come from the average: at few sampling steps it is smoother and generalises better than the last
+    iterate. The decay warms up as min(decay, (1 + n) / (10 + n)) after n updates, so a short run is not
+    dominated by its random initialisation. Every rank holds the same average (DDP keeps weights equal).
+    """
+
+    def __init__(self, model: nn.Module, decay: float):
+        self.decay, self.updates = decay, 0
+        self.shadow = {k: v.detach().clone() for k, v in model.state_dict().items()}
+
+    @torch.no_grad()
+    def update(self, model: nn.Module) -> None:
+        self.updates += 1
+        d = min(self.decay, (1 + self.updates) / (10 + self.updates))
+        for k, v in model.state_dict().items():
+            if v.dtype.is_floating_point:
+                self.shadow[k].lerp_(v.detach(), 1.0 - d)
+            else:
+                self.shadow[k].copy_(v)
+
+    @contextlib.contextmanager
+    def swapped_in(self, model: nn.Module) -> Iterator[None]:
+        """Run the model with the averaged weights inside the block; the trained weights come back after."""
+        current = {k: v.detach().clone() for k, v in model.state_dict().items()}
+        model.load_state_dict(self.shadow)
+        try:
+            yield
+        finally:
+            model.load_state_dict(current)
+
+    def load(self, shadow: dict[str, torch.Tensor], updates: int) -> None:
+        self.updates = int(updates)
+        for k, v in shadow.items():
+            self.shadow[k].copy_(v)
+
+
 # --- the run -------------------------------------------------------------------------------------------------
 
 @dataclass
@@ -305,9 +346,10 @@ def train(cfg: TrainConfig, train_set: Dataset, val_set: Dataset | None = None, 
     optimizer = torch.optim.AdamW(params, lr=cfg.peak_lr(), weight_decay=cfg.weight_decay)
     scheduler = torch.optim.lr_scheduler.LambdaLR(optimizer, lambda s: lr_at(s, cfg) / cfg.peak_lr())
 
+    ema = WeightAverage(model, cfg.ema_decay) if cfg.ema_decay > 0 else None
     start_step = 0
     if cfg.resume:
-        start_step = _load_for_resume(ckpt_path, cfg, model, optimizer, scheduler, env)
+        start_step = _load_for_resume(ckpt_path, cfg, model, optimizer, scheduler, env, ema)
     elif env.is_main:
         if ckpt_path.exists():
             raise ValueError(f"{out} already holds a run ({CHECKPOINT}); pass --resume or choose another --out")
@@ -352,6 +394,8 @@ def train(cfg: TrainConfig, train_set: Dataset, val_set: Dataset | None = None, 
         grad_norm = _clip(params, cfg.grad_clip)
         optimizer.step()
         scheduler.step()
+        if ema is not None:
+            ema.update(model)
         loss_value = _mean_over_ranks(loss_sum, env)
         steps_since += 1
         done = step + 1
@@ -365,13 +409,14 @@ def train(cfg: TrainConfig, train_set: Dataset, val_set: Dataset | None = None, 
                                 samples_s=f"{rate:.1f}")
             t_last, steps_since = time.perf_counter(), 0
         if (cfg.eval_every and done % cfg.eval_every == 0) or done == cfg.max_steps:
-            row = _validate(model, val_set, evaluator, cfg, micro, collate, env, done)
+            with ema.swapped_in(model) if ema is not None else contextlib.nullcontext():
+                row = _validate(model, val_set, evaluator, cfg, micro, collate, env, done)
             if row is not None:
                 history.append(row)
                 val_log.write(row)
                 model.train()
         if done % cfg.checkpoint_every == 0 or done == cfg.max_steps:
-            _save(ckpt_path, cfg, model_cfg, model, optimizer, scheduler, done, env)
+            _save(ckpt_path, cfg, model_cfg, model, optimizer, scheduler, done, env, ema)
     if hasattr(bar, "close"):
         bar.close()
     _barrier(env)
@@ -441,17 +486,21 @@ def _validate(model: nn.Module, val_set: Dataset | None, evaluator: Evaluator | 
 
 
 def _save(path: Path, cfg: TrainConfig, model_cfg: Any, model: nn.Module, optimizer: torch.optim.Optimizer,
-          scheduler: Any, step: int, env: Distributed) -> None:
-    """Write the checkpoint atomically on the main process; every rank contributes its RNG state."""
+          scheduler: Any, step: int, env: Distributed, ema: WeightAverage | None = None) -> None:
+    """Write the checkpoint atomically on the main process; every rank contributes its RNG state.
+    With an EMA, the checkpoint's `model` is the average (what plans use) and `trained` the optimiser's iterate."""
     rng = [_rng_state()]
     if env.world_size > 1:
         gathered: list[Any] = [None] * env.world_size
         dist.all_gather_object(gathered, rng[0])
         rng = gathered
     if env.is_main:
+        weights = {"model": model.state_dict()}
+        if ema is not None:
+            weights = {"model": ema.shadow, "trained": model.state_dict(), "ema_updates": ema.updates}
         save_atomic({
             "kind": cfg.agent, "model_config": config_to_dict(model_cfg), "train_config": cfg.to_dict(),
-            "step": step, "model": model.state_dict(), "optimizer": optimizer.state_dict(),
+            "step": step, **weights, "optimizer": optimizer.state_dict(),
             "scheduler": scheduler.state_dict(), "rng": rng, "world_size": env.world_size,
         }, path)
     _barrier(env)
@@ -461,7 +510,7 @@ _RESUME_FREE = {"resume", "num_workers", "device", "eval_every", "log_every", "c
 
 
 def _load_for_resume(path: Path, cfg: TrainConfig, model: nn.Module, optimizer: torch.optim.Optimizer,
-                     scheduler: Any, env: Distributed) -> int:
+                     scheduler: Any, env: Distributed, ema: WeightAverage | None = None) -> int:
     """Restore model, optimiser, scheduler and RNG from the run's checkpoint; returns the step to continue at."""
     if not path.exists():
         raise ValueError(f"--resume: no checkpoint at {path}")
@@ -470,7 +519,9 @@ def _load_for_resume(path: Path, cfg: TrainConfig, model: nn.Module, optimizer: 
     diff = {k: (saved.get(k), v) for k, v in cfg.to_dict().items() if k not in _RESUME_FREE and saved.get(k) != v}
     if diff:
         raise ValueError(f"--resume with a different configuration (field: saved vs now): {diff}")
-    model.load_state_dict(ckpt["model"])
+    model.load_state_dict(ckpt["trained"] if ema is not None else ckpt["model"])
+    if ema is not None:
+        ema.load(ckpt["model"], ckpt["ema_updates"])
     optimizer.load_state_dict(ckpt["optimizer"])
     scheduler.load_state_dict(ckpt["scheduler"])
     if ckpt.get("world_size") == env.world_size:
