@@ -263,11 +263,7 @@ PreparedScene::PreparedScene(Scene scene, Version version, int index_cells)
       if (intersects(ego.data(), 4, eb, sc.box_corners[i].data(), 4, box_aabb_[i]))
         track_removed_[sc.box_track[i]] = 1;
   }
-  map_index_ = MapIndex(sc.map, std::clamp(index_cells, 1, 1024));
-  for (std::size_t p = 0; p < sc.map.size(); ++p)
-    if (sc.map_layer[p] == layer::INTERSECTION) intersection_polys_.push_back(static_cast<int>(p));
-  red_views_.resize(sc.red_lights.size());
-  for (std::size_t p = 0; p < red_views_.size(); ++p) red_views_[p] = sc.red_lights.view(p);
+  build_index(std::clamp(index_cells, 1, 1024));
   centerline_ = Polyline(sc.centerline);
 
   // PDM-Closed reference, re-simulated from the initial state (pitfall 13)
@@ -297,9 +293,118 @@ PreparedScene::PreparedScene(Scene scene, Version version, int index_cells)
   }
 }
 
+void PreparedScene::build_index(int index_cells) {
+  const Scene& sc = scene_;
+  const std::size_t np = sc.map.size();
+  map_index_.resize(np);
+  AABB all;
+  for (std::size_t p = 0; p < np; ++p) {
+    map_index_[p] = IndexedPolygon(sc.map.view(p));
+    all.expand({map_index_[p].box().min_x, map_index_[p].box().min_y});
+    all.expand({map_index_[p].box().max_x, map_index_[p].box().max_y});
+    if (sc.map_layer[p] == layer::INTERSECTION) intersection_polys_.push_back(static_cast<int>(p));
+  }
+  red_views_.resize(sc.red_lights.size());
+  for (std::size_t p = 0; p < red_views_.size(); ++p) red_views_[p] = sc.red_lights.view(p);
+  // Classified uniform grid: for every polygon, the cells its boundary may touch (edge boxes, padded) need
+  // the exact test; every other cell of its box is wholly inside or wholly outside (a closed cell that no
+  // edge touches cannot contain boundary points), decided once with the exact test at the cell centre.
+  // Most point queries then answer without visiting an edge.
+  if (np == 0) return;
+  const double w = std::max(all.max_x - all.min_x, 1e-6), h = std::max(all.max_y - all.min_y, 1e-6);
+  grid_cell_ = std::max(w, h) / index_cells;
+  grid_cell_ = std::max(grid_cell_, 0.25);
+  grid_nx_ = std::max(1, static_cast<int>(std::ceil(w / grid_cell_)));
+  grid_ny_ = std::max(1, static_cast<int>(std::ceil(h / grid_cell_)));
+  grid_x0_ = all.min_x;
+  grid_y0_ = all.min_y;
+  // pad edge boxes far beyond the rounding of the cell-index arithmetic (ulp of the coordinates)
+  const double extent = std::max({1.0, std::fabs(all.min_x), std::fabs(all.max_x), std::fabs(all.min_y), std::fabs(all.max_y)});
+  const double pad = 1e-9 * extent + 1e-9;
+  auto cx_of = [&](double x) { return std::clamp(static_cast<int>(std::floor((x - grid_x0_) / grid_cell_)), 0, grid_nx_ - 1); };
+  auto cy_of = [&](double y) { return std::clamp(static_cast<int>(std::floor((y - grid_y0_) / grid_cell_)), 0, grid_ny_ - 1); };
+  // one pass collecting (cell, entry) pairs, then a counting sort into one CSR array
+  const std::size_t ncells = static_cast<std::size_t>(grid_nx_) * grid_ny_;
+  std::vector<std::pair<std::uint32_t, std::int32_t>> entries;
+  std::vector<std::uint8_t> state;  // per cell of the polygon's box: 0 unknown, 1 boundary
+  for (std::size_t p = 0; p < np; ++p) {
+    const AABB& b = map_index_[p].box();
+    const int x0 = cx_of(b.min_x - pad), x1 = cx_of(b.max_x + pad), y0 = cy_of(b.min_y - pad), y1 = cy_of(b.max_y + pad);
+    const int bw = x1 - x0 + 1, bh = y1 - y0 + 1;
+    state.assign(static_cast<std::size_t>(bw) * bh, 0);
+    const PolygonView v = sc.map.view(p);
+    for (std::int64_t r = v.first_ring; r < v.end_ring; ++r) {
+      const Vec2* ring = v.ring(r);
+      const std::size_t n = v.ring_size(r);
+      for (std::size_t i = 0; i < n; ++i) {
+        const Vec2& a = ring[i];
+        const Vec2& c = ring[i + 1 == n ? 0 : i + 1];
+        const int ex0 = cx_of(std::min(a.x, c.x) - pad), ex1 = cx_of(std::max(a.x, c.x) + pad);
+        const int ey0 = cy_of(std::min(a.y, c.y) - pad), ey1 = cy_of(std::max(a.y, c.y) + pad);
+        for (int gy = ey0; gy <= ey1; ++gy)
+          for (int gx = ex0; gx <= ex1; ++gx) state[static_cast<std::size_t>(gy - y0) * bw + (gx - x0)] = 1;
+      }
+    }
+    // classify the non-boundary cells; a run of them shares one state, taken from the cell below when that
+    // one is a non-boundary cell too (their shared side touches no edge), else from one exact test
+    constexpr std::uint8_t kBoundary = 1, kOutside = 2, kInside = 3;
+    const std::int32_t id = static_cast<std::int32_t>(p);
+    for (int gy = y0; gy <= y1; ++gy) {
+      std::uint8_t run = 0;  // state of the current run of non-boundary cells (0: not yet known)
+      std::uint8_t* row = state.data() + static_cast<std::size_t>(gy - y0) * bw;
+      const std::uint8_t* below = gy > y0 ? row - bw : nullptr;
+      for (int gx = x0; gx <= x1; ++gx) {
+        const auto cell = static_cast<std::uint32_t>(static_cast<std::size_t>(gy) * grid_nx_ + gx);
+        std::uint8_t& st = row[gx - x0];
+        if (st == kBoundary) {
+          entries.emplace_back(cell, id);  // boundary: exact test
+          run = 0;
+          continue;
+        }
+        if (run == 0) {
+          const std::uint8_t b = below ? below[gx - x0] : 0;
+          if (b == kOutside || b == kInside) {
+            run = b;
+          } else {
+            const Vec2 centre{grid_x0_ + (gx + 0.5) * grid_cell_, grid_y0_ + (gy + 0.5) * grid_cell_};
+            run = map_index_[p].locate(centre) > 0 ? kInside : kOutside;
+          }
+        }
+        st = run;
+        if (run == kInside) entries.emplace_back(cell, ~id);  // wholly inside
+      }
+    }
+  }
+  grid_start_.assign(ncells + 1, 0);
+  for (const auto& e : entries) ++grid_start_[e.first + 1];
+  for (std::size_t c = 0; c < ncells; ++c) grid_start_[c + 1] += grid_start_[c];
+  grid_items_.resize(entries.size());
+  std::vector<std::int64_t> fill(grid_start_.begin(), grid_start_.end() - 1);
+  for (const auto& e : entries) grid_items_[static_cast<std::size_t>(fill[e.first]++)] = e.second;
+}
+
+/// hits = the map polygons strictly containing p (classified grid, exact test in boundary cells).
+void PreparedScene::point_hits(const Vec2& p, std::vector<int>& hits) const {
+  hits.clear();
+  if (grid_nx_ == 0) return;
+  const double fx = std::floor((p.x - grid_x0_) / grid_cell_), fy = std::floor((p.y - grid_y0_) / grid_cell_);
+  if (!(fx >= 0.0 && fy >= 0.0 && fx < grid_nx_ && fy < grid_ny_)) {
+    // outside the grid: only polygons whose (padded) boxes reach here, i.e. none, unless on the far border
+    for (std::size_t poly = 0; poly < map_index_.size(); ++poly)
+      if (map_index_[poly].contains_strict(p)) hits.push_back(static_cast<int>(poly));
+    return;
+  }
+  const std::size_t c = static_cast<std::size_t>(fy) * grid_nx_ + static_cast<std::size_t>(fx);
+  for (std::int64_t i = grid_start_[c]; i < grid_start_[c + 1]; ++i) {
+    const int item = grid_items_[i];
+    if (item < 0) hits.push_back(~item);
+    else if (map_index_[item].contains_strict(p)) hits.push_back(item);
+  }
+}
+
 bool PreparedScene::in_intersection(const Vec2& p) const {
   for (int poly : intersection_polys_)
-    if (map_index_.contains(poly, p)) return true;
+    if (map_index_[poly].contains_strict(p)) return true;
   return false;
 }
 
@@ -321,7 +426,7 @@ ProposalMetrics PreparedScene::evaluate(const Trajectory& states, bool history, 
     lanes.clear();
     bool corner_drivable[4] = {false, false, false, false};
     for (int c = 0; c < 4; ++c) {
-      map_index_.hits(coords[k][c], hits);
+      point_hits(coords[k][c], hits);
       for (int p : hits) {
         const int l = sc.map_layer[p];
         if (l == layer::LANE || l == layer::LANE_CONNECTOR) lanes.push_back(p);
@@ -342,7 +447,7 @@ ProposalMetrics PreparedScene::evaluate(const Trajectory& states, bool history, 
     }
     multiple[k] = distinct > 1 && !single_lane;
     nondrivable[k] = !(corner_drivable[0] && corner_drivable[1] && corner_drivable[2] && corner_drivable[3]);
-    map_index_.hits(coords[k][4], hits);
+    point_hits(coords[k][4], hits);
     bool on_route = false;
     for (int p : hits) on_route = on_route || sc.map_on_route[p];
     oncoming[k] = !on_route;

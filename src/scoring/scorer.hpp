@@ -13,7 +13,6 @@
 #include <vector>
 
 #include "scoring/geometry.hpp"
-#include "scoring/map_index.hpp"
 #include "scoring/savgol.hpp"
 #include "scoring/simulation.hpp"
 
@@ -139,6 +138,8 @@ class PreparedScene {
   ProposalMetrics evaluate(const Trajectory& states, bool history, unsigned needs = kAll) const;
 
  private:
+  void build_index(int cells);
+  void point_hits(const Vec2& p, std::vector<int>& hits) const;
   bool in_intersection(const Vec2& p) const;
 
   Scene scene_;
@@ -146,9 +147,14 @@ class PreparedScene {
   std::vector<std::uint8_t> track_removed_;  // v2 log replay: tracks overlapping the ego at t0
   std::vector<Vec2> box_centroid_;
   std::vector<AABB> box_aabb_;
-  MapIndex map_index_;
+  std::vector<IndexedPolygon> map_index_;
   std::vector<PolygonView> red_views_;
   std::vector<int> intersection_polys_;
+  // uniform grid over the map polygons' boxes
+  double grid_x0_ = 0, grid_y0_ = 0, grid_cell_ = 1;
+  int grid_nx_ = 0, grid_ny_ = 0;
+  std::vector<std::int64_t> grid_start_;
+  std::vector<std::int32_t> grid_items_;  // polygon id (boundary cell) or ~id (cell wholly inside)
   Polyline centerline_;
   Trajectory pdm_sim_;
   ProposalMetrics pdm_metrics_;
