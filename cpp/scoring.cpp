@@ -3,6 +3,7 @@
 #include <pybind11/pybind11.h>
 #include <pybind11/stl.h>
 
+#include <algorithm>
 #include <cmath>
 #include <memory>
 #include <string>
@@ -143,16 +144,30 @@ void fill_row(const sc::Result& r, double* row) {
   for (std::size_t i = 0; i < std::size(v); ++i) row[i] = v[i];
 }
 
+/// CSR offsets (num_steps + 1) of items tagged with ascending steps in [0, num_steps).
+std::vector<std::int64_t> step_offsets(const Arr<std::int32_t>& step, int num_steps, const char* name) {
+  checked(step, {-1}, name);
+  std::vector<std::int64_t> start(static_cast<std::size_t>(num_steps) + 1, 0);
+  const std::int32_t* p = step.data();
+  for (py::ssize_t i = 0; i < step.size(); ++i) {
+    if (p[i] < 0 || p[i] >= num_steps || (i > 0 && p[i] < p[i - 1]))
+      throw py::value_error(std::string(name) + " must be ascending within [0, num_steps)");
+    ++start[static_cast<std::size_t>(p[i]) + 1];
+  }
+  for (int k = 0; k < num_steps; ++k) start[k + 1] += start[k];
+  return start;
+}
+
 std::shared_ptr<sc::PreparedScene> make_prepared(
     int version, bool original, std::int64_t t0_us, const Arr<double>& ego, const Arr<double>& pdm_states,
-    const Arr<std::int64_t>& pdm_times, const Arr<std::int32_t>& track_type, const Arr<bool>& track_is_agent,
-    const Arr<double>& track_velocity, int num_steps, const Arr<std::int64_t>& step_box_start,
+    const Arr<std::int64_t>& pdm_times, const Arr<std::int8_t>& track_type, const Arr<bool>& track_is_agent,
+    const Arr<double>& track_velocity, int num_steps, const Arr<std::int32_t>& box_step,
     const Arr<std::int32_t>& box_track, const Arr<double>& box_corners, const Arr<double>& map_xy,
-    const Arr<std::int64_t>& map_rings, const Arr<std::int64_t>& map_polys, const Arr<std::int32_t>& map_layer,
-    const Arr<bool>& map_on_route, const Arr<double>& centerline, const Arr<double>& red_xy,
-    const Arr<std::int64_t>& red_rings, const Arr<std::int64_t>& red_polys, const Arr<std::int64_t>& step_red_start,
-    const Arr<double>& human_poses, double human_interval, const Arr<double>& past_states,
-    const Arr<std::int64_t>& past_times, int index_cells) {
+    const Arr<std::int64_t>& map_rings, const Arr<std::int64_t>& map_polys, const Arr<std::int8_t>& map_layer,
+    const std::vector<std::string>& map_ids, const std::vector<std::string>& route_lane_ids,
+    const Arr<double>& centerline, const Arr<double>& red_xy, const Arr<std::int64_t>& red_rings,
+    const Arr<std::int64_t>& red_polys, const Arr<std::int32_t>& red_light_step, const Arr<double>& human_poses,
+    double human_interval, const Arr<double>& past_states, const Arr<std::int64_t>& past_times, int index_cells) {
   if (version != 1 && version != 2) throw py::value_error("version must be 1 or 2");
   if (index_cells < 1 || index_cells > 1024) throw py::value_error("index_cells must be in [1, 1024]");
   sc::Scene s;
@@ -171,32 +186,44 @@ std::shared_ptr<sc::PreparedScene> make_prepared(
   s.track_velocity = points_of(track_velocity, "track_velocity");
   if (s.track_is_agent.size() != na || s.track_velocity.size() != na)
     throw py::value_error("track arrays must have one row per track");
+  if (num_steps < 1) throw py::value_error("num_steps must be positive");
   s.num_steps = num_steps;
-  s.step_box_start = vec_of(step_box_start);
+  s.step_box_start = step_offsets(box_step, num_steps, "box_step");
   s.box_track = vec_of(box_track);
   checked(box_corners, {-1, 4, 2}, "box_corners");
   const std::size_t nb = static_cast<std::size_t>(box_corners.shape(0));
   if (s.box_track.size() != nb) throw py::value_error("box_track and box_corners differ in length");
   for (int t : s.box_track)
     if (t < 0 || static_cast<std::size_t>(t) >= na) throw py::value_error("box_track indexes outside the track table");
-  if (static_cast<int>(s.step_box_start.size()) != num_steps + 1 || s.step_box_start.front() != 0 ||
-      s.step_box_start.back() != static_cast<std::int64_t>(nb))
-    throw py::value_error("step_box_start must have num_steps + 1 offsets from 0 to the box count");
+  if (s.step_box_start.back() != static_cast<std::int64_t>(nb)) throw py::value_error("box_step and box_corners differ in length");
   s.box_corners.resize(nb);
   for (std::size_t i = 0; i < nb; ++i)
     for (int c = 0; c < 4; ++c) s.box_corners[i][c] = {box_corners.data()[i * 8 + 2 * c], box_corners.data()[i * 8 + 2 * c + 1]};
   s.map = polygons_of(map_xy, map_rings, map_polys, "map polygons");
   s.map_layer.assign(map_layer.data(), map_layer.data() + map_layer.size());
-  s.map_on_route.assign(map_on_route.data(), map_on_route.data() + map_on_route.size());
-  if (s.map_layer.size() != s.map.size() || s.map_on_route.size() != s.map.size())
-    throw py::value_error("map_layer / map_on_route need one entry per map polygon");
-  s.centerline = points_of(centerline, "centerline");
+  if (s.map_layer.size() != s.map.size() || map_ids.size() != s.map.size())
+    throw py::value_error("map_layer / map_ids need one entry per map polygon");
+  // on route: a lane or lane connector whose id is a route lane id
+  std::vector<const std::string*> route;
+  for (const auto& id : route_lane_ids) route.push_back(&id);
+  auto less = [](const std::string* a, const std::string* b) { return *a < *b; };
+  std::sort(route.begin(), route.end(), less);
+  s.map_on_route.resize(s.map.size());
+  for (std::size_t p = 0; p < s.map.size(); ++p) {
+    const int l = s.map_layer[p];
+    s.map_on_route[p] = (l == sc::layer::LANE || l == sc::layer::LANE_CONNECTOR) &&
+                        std::binary_search(route.begin(), route.end(), &map_ids[p], less);
+  }
+  if (centerline.ndim() != 2 || centerline.shape(1) < 2)
+    throw py::value_error("centerline: expected (C, 2) points or (C, 3) poses");
+  s.centerline.resize(static_cast<std::size_t>(centerline.shape(0)));
+  const py::ssize_t cw = centerline.shape(1);
+  for (std::size_t i = 0; i < s.centerline.size(); ++i) s.centerline[i] = {centerline.data()[cw * i], centerline.data()[cw * i + 1]};
   if (s.centerline.size() < 2) throw py::value_error("centerline needs >= 2 points");
   s.red_lights = polygons_of(red_xy, red_rings, red_polys, "red-light polygons");
-  s.step_red_start = vec_of(step_red_start);
-  if (static_cast<int>(s.step_red_start.size()) != num_steps + 1 || s.step_red_start.front() != 0 ||
-      s.step_red_start.back() != static_cast<std::int64_t>(s.red_lights.size()))
-    throw py::value_error("step_red_start must have num_steps + 1 offsets from 0 to the red-light count");
+  s.step_red_start = step_offsets(red_light_step, num_steps, "red_light_step");
+  if (s.step_red_start.back() != static_cast<std::int64_t>(s.red_lights.size()))
+    throw py::value_error("red_light_step needs one entry per red-light polygon");
   checked(human_poses, {-1, 3}, "human_trajectory");
   s.human_poses = poses_of(human_poses.data(), human_poses.shape(0));
   if (!(human_interval > 0.0)) throw py::value_error("human_interval must be positive");
@@ -224,10 +251,10 @@ void scoring(py::module_& m) {
       m, "PreparedScene", "A scene ready for scoring (PDM-Closed and human simulated once); immutable, thread-safe")
       .def(py::init(&make_prepared), py::arg("version"), py::arg("original"), py::arg("t0_us"), py::arg("ego_state"),
            py::arg("pdm_states"), py::arg("pdm_times_us"), py::arg("track_type"), py::arg("track_is_agent"),
-           py::arg("track_velocity"), py::arg("num_steps"), py::arg("step_box_start"), py::arg("box_track"),
+           py::arg("track_velocity"), py::arg("num_steps"), py::arg("box_step"), py::arg("box_track"),
            py::arg("box_corners"), py::arg("map_xy"), py::arg("map_ring_start"), py::arg("map_poly_ring_start"),
-           py::arg("map_layer"), py::arg("map_on_route"), py::arg("centerline"), py::arg("red_xy"),
-           py::arg("red_ring_start"), py::arg("red_poly_ring_start"), py::arg("step_red_start"),
+           py::arg("map_layer"), py::arg("map_ids"), py::arg("route_lane_ids"), py::arg("centerline"),
+           py::arg("red_xy"), py::arg("red_ring_start"), py::arg("red_poly_ring_start"), py::arg("red_light_step"),
            py::arg("human_poses"), py::arg("human_interval"), py::arg("past_states"), py::arg("past_times_us"),
            py::arg("index_cells") = 64)
       .def(

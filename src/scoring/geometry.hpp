@@ -386,19 +386,24 @@ class Polyline {
     nx_ = std::max(1, static_cast<int>(std::ceil(w / cell_)) + 1);
     ny_ = std::max(1, static_cast<int>(std::ceil(h / cell_)) + 1);
     gx0_ = all.min_x - cell_ / 2, gy0_ = all.min_y - cell_ / 2;
-    auto ix = [&](double x) { return std::clamp(static_cast<int>(std::floor((x - gx0_) / cell_)), 0, nx_ - 1); };
-    auto iy = [&](double y) { return std::clamp(static_cast<int>(std::floor((y - gy0_) / cell_)), 0, ny_ - 1); };
-    std::vector<std::vector<std::uint32_t>> cells(static_cast<std::size_t>(nx_) * ny_);
-    for (std::size_t i = 0; i < seg_len_.size(); ++i) {
+    // clamp(floor(t)) as clamp(truncate(t)): equal for every t (both clamp to 0 below 0)
+    auto ix = [&](double x) { return std::clamp(static_cast<int>((x - gx0_) / cell_), 0, nx_ - 1); };
+    auto iy = [&](double y) { return std::clamp(static_cast<int>((y - gy0_) / cell_), 0, ny_ - 1); };
+    // two passes over the segments' boxes (count, then fill) into one CSR array, segments in order per cell
+    auto for_each_cell = [&](std::size_t i, auto&& fn) {
       const Vec2& a = pts_[i];
       const Vec2& b = pts_[i + 1];
       for (int y = iy(std::min(a.y, b.y)); y <= iy(std::max(a.y, b.y)); ++y)
-        for (int x = ix(std::min(a.x, b.x)); x <= ix(std::max(a.x, b.x)); ++x)
-          cells[static_cast<std::size_t>(y) * nx_ + x].push_back(static_cast<std::uint32_t>(i));
-    }
-    cell_start_.assign(cells.size() + 1, 0);
-    for (std::size_t c = 0; c < cells.size(); ++c) cell_start_[c + 1] = cell_start_[c] + cells[c].size();
-    for (const auto& c : cells) cell_items_.insert(cell_items_.end(), c.begin(), c.end());
+        for (int x = ix(std::min(a.x, b.x)); x <= ix(std::max(a.x, b.x)); ++x) fn(static_cast<std::size_t>(y) * nx_ + x);
+    };
+    const std::size_t ncells = static_cast<std::size_t>(nx_) * ny_;
+    cell_start_.assign(ncells + 1, 0);
+    for (std::size_t i = 0; i < seg_len_.size(); ++i) for_each_cell(i, [&](std::size_t c) { ++cell_start_[c + 1]; });
+    for (std::size_t c = 0; c < ncells; ++c) cell_start_[c + 1] += cell_start_[c];
+    cell_items_.resize(cell_start_[ncells]);
+    std::vector<std::size_t> fill(cell_start_.begin(), cell_start_.end() - 1);
+    for (std::size_t i = 0; i < seg_len_.size(); ++i)
+      for_each_cell(i, [&](std::size_t c) { cell_items_[fill[c]++] = static_cast<std::uint32_t>(i); });
   }
 
   std::vector<Vec2> pts_;

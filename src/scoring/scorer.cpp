@@ -321,8 +321,10 @@ void PreparedScene::build_index(int index_cells) {
   // pad edge boxes far beyond the rounding of the cell-index arithmetic (ulp of the coordinates)
   const double extent = std::max({1.0, std::fabs(all.min_x), std::fabs(all.max_x), std::fabs(all.min_y), std::fabs(all.max_y)});
   const double pad = 1e-9 * extent + 1e-9;
-  auto cx_of = [&](double x) { return std::clamp(static_cast<int>(std::floor((x - grid_x0_) / grid_cell_)), 0, grid_nx_ - 1); };
-  auto cy_of = [&](double y) { return std::clamp(static_cast<int>(std::floor((y - grid_y0_) / grid_cell_)), 0, grid_ny_ - 1); };
+  // clamp(floor(t)) as clamp(truncate(t)): they differ only for t < 0, where both clamp to 0 (and the
+  // truncation is no libm call on x86-64 without SSE4.1)
+  auto cx_of = [&](double x) { return std::clamp(static_cast<int>((x - grid_x0_) / grid_cell_), 0, grid_nx_ - 1); };
+  auto cy_of = [&](double y) { return std::clamp(static_cast<int>((y - grid_y0_) / grid_cell_), 0, grid_ny_ - 1); };
   // one pass collecting (cell, entry) pairs, then a counting sort into one CSR array
   const std::size_t ncells = static_cast<std::size_t>(grid_nx_) * grid_ny_;
   std::vector<std::pair<std::uint32_t, std::int32_t>> entries;
@@ -387,7 +389,7 @@ void PreparedScene::build_index(int index_cells) {
 void PreparedScene::point_hits(const Vec2& p, std::vector<int>& hits) const {
   hits.clear();
   if (grid_nx_ == 0) return;
-  const double fx = std::floor((p.x - grid_x0_) / grid_cell_), fy = std::floor((p.y - grid_y0_) / grid_cell_);
+  const double fx = (p.x - grid_x0_) / grid_cell_, fy = (p.y - grid_y0_) / grid_cell_;  // floor = truncation >= 0
   if (!(fx >= 0.0 && fy >= 0.0 && fx < grid_nx_ && fy < grid_ny_)) {
     // outside the grid: only polygons whose (padded) boxes reach here, i.e. none, unless on the far border
     for (std::size_t poly = 0; poly < map_index_.size(); ++poly)

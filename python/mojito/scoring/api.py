@@ -17,7 +17,7 @@ from typing import Sequence
 import numpy as np
 
 from mojito import _core
-from mojito.scoring.scene import MAP_LAYERS, ScoringScene
+from mojito.scoring.scene import ScoringScene
 
 V1_COLUMNS = (
     "no_at_fault_collisions", "drivable_area_compliance", "ego_progress",
@@ -30,11 +30,14 @@ V2_COLUMNS = (
 )  # fmt: skip
 EC_COLUMNS = ("two_frame_extended_comfort", "epdms")
 
-_LANE_LAYERS = (MAP_LAYERS["LANE"], MAP_LAYERS["LANE_CONNECTOR"])
 # cells along the longer side of the classified map grid: coarse for a few proposals (cheap to build),
 # dense for batches (more cells answered without an edge test)
 INDEX_CELLS_SINGLE = 64
 INDEX_CELLS_DENSE = 192
+# stand-ins for absent optional fields (read only)
+_NO_PAST, _NO_PAST_TIMES, _NO_HUMAN = np.zeros((0, 11)), np.zeros(0, np.int64), np.zeros((0, 3))
+for _a in (_NO_PAST, _NO_PAST_TIMES, _NO_HUMAN):
+    _a.flags.writeable = False
 
 
 def _version(scene: ScoringScene, version: str | None) -> int:
@@ -57,32 +60,24 @@ def prepare(scene: ScoringScene, version: str | None = None, *, dense_index: boo
     key = (v, dense_index)
     if key in cache:
         return cache[key]
-    steps = scene.num_steps
-    step_box_start = np.searchsorted(scene.box_step, np.arange(steps + 1), side="left").astype(np.int64)
-    red_order = np.argsort(scene.red_light_step, kind="stable")
-    if np.any(red_order != np.arange(len(red_order))):
-        raise ValueError("red_light_step must be ascending")
-    step_red_start = np.searchsorted(scene.red_light_step, np.arange(steps + 1), side="left").astype(np.int64)
-    route = set(scene.route_lane_ids)
-    on_route = np.array(
-        [int(layer) in _LANE_LAYERS and mid in route for layer, mid in zip(scene.map_layers, scene.map_ids)], dtype=bool
-    )
     if any("red_light" in t for t in scene.track_tokens):  # NAVSIM would skip such tracks entirely
         raise ValueError("track tokens containing 'red_light' are reserved for red-light polygons")
-    past = scene.past_states if scene.past_states is not None else np.zeros((0, 11))
-    past_t = scene.past_times_us if scene.past_times_us is not None else np.zeros(0, np.int64)
-    human = scene.human_trajectory if scene.human_trajectory is not None else np.zeros((0, 3))
+    past = scene.past_states if scene.past_states is not None else _NO_PAST
+    past_t = scene.past_times_us if scene.past_times_us is not None else _NO_PAST_TIMES
+    human = scene.human_trajectory if scene.human_trajectory is not None else _NO_HUMAN
     m, r = scene.map_polygons, scene.red_light_polygons
+    # the arrays go as they are (validated, contiguous, typed by ScoringScene); per-step offsets and route
+    # flags are computed in C++
     prepared = _core.PreparedScene(
         version=v, original=scene.scene_type == 0, t0_us=int(scene.timepoint_us), ego_state=scene.ego_state,
         pdm_states=scene.pdm_states, pdm_times_us=scene.pdm_times_us,
-        track_type=scene.track_types.astype(np.int32), track_is_agent=scene.track_is_agent,
-        track_velocity=scene.track_velocity, num_steps=steps, step_box_start=step_box_start,
+        track_type=scene.track_types, track_is_agent=scene.track_is_agent,
+        track_velocity=scene.track_velocity, num_steps=scene.num_steps, box_step=scene.box_step,
         box_track=scene.box_track, box_corners=scene.box_corners,
         map_xy=m.xy, map_ring_start=m.ring_start, map_poly_ring_start=m.poly_ring_start,
-        map_layer=scene.map_layers.astype(np.int32), map_on_route=on_route, centerline=scene.centerline[:, :2],
-        red_xy=r.xy, red_ring_start=r.ring_start, red_poly_ring_start=r.poly_ring_start,
-        step_red_start=step_red_start, human_poses=human, human_interval=float(scene.human_interval),
+        map_layer=scene.map_layers, map_ids=scene.map_ids, route_lane_ids=scene.route_lane_ids,
+        centerline=scene.centerline, red_xy=r.xy, red_ring_start=r.ring_start, red_poly_ring_start=r.poly_ring_start,
+        red_light_step=scene.red_light_step, human_poses=human, human_interval=float(scene.human_interval),
         past_states=past, past_times_us=past_t, index_cells=INDEX_CELLS_DENSE if dense_index else INDEX_CELLS_SINGLE,
     )  # fmt: skip
     cache[key] = prepared
