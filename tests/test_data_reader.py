@@ -61,6 +61,7 @@ def test_layout_and_frames_key_by_key(world):
         frames = load_log(log)
         assert len(frames) == 15
         for k, f in enumerate(frames):
+            recorded = k < 5  # the default sensor frames: the history of the windows starting at frames 0 and 1
             assert set(f) == FRAME_KEYS
             assert len(f["token"]) == 16 and int(f["token"], 16) >= 0
             assert f["frame_idx"] == k and f["log_name"] == log.stem
@@ -88,11 +89,14 @@ def test_layout_and_frames_key_by_key(world):
                 R = cam["sensor2lidar_rotation"]
                 np.testing.assert_allclose(R @ R.T, np.eye(3), atol=1e-12)
                 assert cam["cam_intrinsic"].shape == (3, 3) and cam["cam_intrinsic"][0, 2] == W / 2
-                if name in ("CAM_F0", "CAM_L0", "CAM_R0"):
+                if name in ("CAM_F0", "CAM_L0", "CAM_R0") and recorded:
                     assert (world / "sensor_blobs" / SPLIT / cam["data_path"]).is_file()
                 else:
                     assert cam["data_path"] is None  # listed, not rendered
-            assert (world / "sensor_blobs" / SPLIT / f["lidar_path"]).is_file()
+            if recorded:
+                assert (world / "sensor_blobs" / SPLIT / f["lidar_path"]).is_file()
+            else:
+                assert f["lidar_path"] is None
             anns = f["anns"]
             assert set(anns) == ANN_KEYS
             n = len(anns["gt_names"])

@@ -181,7 +181,8 @@ def test_camera_sees_sky_ground_and_a_box_where_it_projects():
 def test_synth_output_is_byte_reproducible(tmp_path):
     from mojito.data.synth import synthesize
 
-    cfg = SynthConfig(logs=1, seed=11, width=64, height=36, workers=1, ground_res=0.5, world=WorldConfig(num_frames=14))
+    cfg = SynthConfig(logs=1, seed=11, width=64, height=36, workers=1, ground_res=0.5, sensor_frames="all",
+                      world=WorldConfig(num_frames=14))  # fmt: skip
     files = {}
     for run in ("a", "b"):
         synthesize(tmp_path / run, cfg, progress=False)

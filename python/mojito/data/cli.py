@@ -18,6 +18,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     p.add_argument("--height", type=int, default=1080)
     p.add_argument("--workers", type=int, default=0, help="worker processes (0: one per CPU)")
     p.add_argument("--no-lidar", action="store_true")
+    p.add_argument("--sensor-frames", default="scenes", choices=["scenes", "current", "all"],
+                   help="frames that get camera and LiDAR files: every history frame of a scene (default), only "
+                        "the scenes' current frames, or all; the others list their sensors with no file")  # fmt: skip
     c = sub.add_parser("cache", help="compute the features of every scene of a split into a feature cache")
     c.add_argument("--data", required=True, help="dataset root (navsim_logs/, sensor_blobs/)")
     c.add_argument("--split", default="synthetic")
@@ -45,6 +48,7 @@ def run(args: argparse.Namespace) -> int:
             width=args.width,
             height=args.height,
             lidar=not args.no_lidar,
+            sensor_frames=args.sensor_frames,
             workers=args.workers,
             world=WorldConfig(num_frames=args.frames),
         )

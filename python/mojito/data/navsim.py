@@ -191,14 +191,18 @@ class Scene:
             raise ValueError(f"frame {frame['token']} of log {self.log_name} has no camera {name}")
         rel = cams[name].get("data_path")
         if not rel:
-            raise ValueError(f"camera {name} was not recorded in frame {frame['token']} of log {self.log_name}")
+            raise ValueError(f"camera {name} was not recorded in {self._frame_name(frame)}")
         return self.sensor_root / rel
 
     def _lidar_path(self, frame: dict) -> Path:
         rel = frame.get("lidar_path")
         if not rel:
-            raise ValueError(f"frame {frame['token']} of log {self.log_name} has no LiDAR recording")
+            raise ValueError(f"the LiDAR was not recorded in {self._frame_name(frame)}")
         return self.sensor_root / rel
+
+    def _frame_name(self, frame: dict) -> str:
+        index = f" (frame_idx {frame['frame_idx']})" if "frame_idx" in frame else ""
+        return f"frame {frame['token']}{index} of log {self.log_name}"
 
 
 class SceneLoader:

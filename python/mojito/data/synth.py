@@ -7,7 +7,14 @@
     OUT/synth-<split>.json                                    the configuration and what was written
 
 The reader (`mojito.data.navsim`) loads this like the real dataset; the scorer scores these scenes like
-NAVSIM metric caches. Everything is a pure function of (seed, log index, configuration).
+NAVSIM metric caches. Everything is a pure function of (seed, log index, configuration), and a frame's sensors
+of (seed, log index, frame index, configuration): which other frames are rendered does not change them.
+
+Sensor blobs are written for the frames `SynthConfig.sensor_frames` names (`recorded_frames`); every frame
+keeps its full dict, and one without blobs has `cams[*]["data_path"]` and `lidar_path` None (as the cameras
+NAVSIM lists but this writer never renders, CAM_L1 and the like): nothing points at a missing file, and the
+reader raises an error naming the frame if asked for its sensors. NAVSIM itself opens a frame's sensor files
+only when an agent's SensorConfig asks for that frame.
 """
 
 from __future__ import annotations
@@ -43,6 +50,7 @@ STEP_US = int(DT * 1e6)
 MERGED_FIELDS = ("x", "y", "z", "intensity", "ring", "lidar_info")  # NAVSIM's MergedPointCloud layout
 MERGED_TYPES = (np.float32, np.float32, np.float32, np.float32, np.uint8, np.uint8)
 CAMERAS_ALL = ("CAM_F0", "CAM_L0", "CAM_L1", "CAM_L2", "CAM_R0", "CAM_R1", "CAM_R2", "CAM_B0")
+SENSOR_FRAMES = ("scenes", "current", "all")
 
 
 @dataclass
@@ -61,6 +69,9 @@ class SynthConfig:
     num_history: int = 4  # scene windows for the scoring scenes (NAVSIM's SceneFilter defaults)
     num_future: int = 10
     frame_interval: int = 1
+    # Frames that get sensor blobs: "scenes" every history frame of a scene window (what a NAVSIM agent may
+    # ask for; the features use the current frame), "current" only the windows' current frames, "all" all.
+    sensor_frames: str = "scenes"
     world: WorldConfig = field(default_factory=WorldConfig)
     workers: int = 0  # 0: one per CPU
 
@@ -71,6 +82,8 @@ def synthesize(out: str | os.PathLike, cfg: SynthConfig, progress: bool = True) 
     unknown = set(cfg.cameras) - set(CAMERAS_ALL)
     if unknown:
         raise ValueError(f"unknown cameras {sorted(unknown)}; NAVSIM has {CAMERAS_ALL}")
+    if cfg.sensor_frames not in SENSOR_FRAMES:
+        raise ValueError(f"sensor_frames must be one of {SENSOR_FRAMES}, got {cfg.sensor_frames!r}")
     if cfg.logs < 1 or cfg.width < 16 or cfg.height < 16:
         raise ValueError("need logs >= 1 and an image of at least 16 x 16 pixels")
     if cfg.world.num_frames < cfg.num_history + cfg.num_future:
@@ -114,10 +127,9 @@ def _write_log(out: str, cfg: SynthConfig, index: int) -> dict:
     frames = log_frames(world, cfg)
     blobs = root / "sensor_blobs" / cfg.split
     texture = paint_ground(world, res=cfg.ground_res, seed=cfg.seed * 1000 + index)
-    rng = np.random.default_rng(np.random.SeedSequence([cfg.seed, index, 7]))
     poses = world.ego_pose()
-    for f, frame in enumerate(frames):
-        step = f * FRAME_STEPS
+    for f in recorded_frames(cfg):
+        frame, step = frames[f], f * FRAME_STEPS
         boxes = scene_boxes(world, step)
         for cam in cfg.cameras:
             path = blobs / frame["cams"][cam]["data_path"]
@@ -128,6 +140,7 @@ def _write_log(out: str, cfg: SynthConfig, index: int) -> dict:
             path = blobs / frame["lidar_path"]
             path.parent.mkdir(parents=True, exist_ok=True)
             tmp = path.with_suffix(".tmp.pcd")
+            rng = np.random.default_rng(np.random.SeedSequence([cfg.seed, index, 7, f]))  # per frame, not per log
             write_pcd(tmp, cast_lidar(texture, boxes, poses[step], rng), MERGED_FIELDS, types=MERGED_TYPES)
             os.replace(tmp, path)
     log_path = root / "navsim_logs" / cfg.split / f"{world.name}.pkl"
@@ -143,9 +156,25 @@ def _write_log(out: str, cfg: SynthConfig, index: int) -> dict:
 
 def scoring_scenes(world: World, frames: list[dict], cfg: SynthConfig) -> list[ScoringScene]:
     """The scoring scene of every scene window of the log (the reader's windows with cfg.frame_interval)."""
-    span = cfg.num_history + cfg.num_future
-    starts = range(0, len(frames) - span + 1, cfg.frame_interval)
-    return [scoring_scene(world, frames, start + cfg.num_history - 1) for start in starts]
+    return [scoring_scene(world, frames, start + cfg.num_history - 1) for start in _window_starts(cfg)]
+
+
+def _window_starts(cfg: SynthConfig) -> range:
+    return range(0, cfg.world.num_frames - cfg.num_history - cfg.num_future + 1, cfg.frame_interval)
+
+
+def recorded_frames(cfg: SynthConfig) -> list[int]:
+    """Indices of the frames of a log that get sensor blobs under cfg.sensor_frames (ascending).
+
+    The windows are cfg's (num_history + num_future at stride frame_interval), so a reader with those window
+    sizes finds the sensors of every current frame, at any stride that is a multiple of frame_interval.
+    """
+    n, h = cfg.world.num_frames, cfg.num_history
+    if cfg.sensor_frames == "all":
+        return list(range(n))
+    if cfg.sensor_frames == "current":
+        return [start + h - 1 for start in _window_starts(cfg)]
+    return sorted({f for start in _window_starts(cfg) for f in range(start, start + h)})
 
 
 # ---------------------------------------------------------------------------------------------------------
@@ -187,6 +216,7 @@ def log_frames(world: World, cfg: SynthConfig) -> list[dict]:
     route = [str(r) for r in world.route_roadblocks]
     connectors = sorted({c for lt in world.lights for c in lt.connector_ids})
     K = intrinsics(cfg.width, cfg.height)
+    recorded = set(recorded_frames(cfg))
     frames = []
     for f in range(n):
         step = f * FRAME_STEPS
@@ -200,7 +230,7 @@ def log_frames(world: World, cfg: SynthConfig) -> list[dict]:
         for cam in CAMERAS_ALL:
             mx, my, mz, myaw = CAMERA_MOUNTS[cam]
             cams[cam] = {
-                "data_path": f"{world.name}/{cam}/{tokens[f]}.jpg" if cam in cfg.cameras else None,
+                "data_path": f"{world.name}/{cam}/{tokens[f]}.jpg" if cam in cfg.cameras and f in recorded else None,
                 "sensor2lidar_rotation": sensor2lidar_rotation(myaw),
                 "sensor2lidar_translation": np.array([mx, my, mz]),
                 "cam_intrinsic": K.copy(),
@@ -241,7 +271,7 @@ def log_frames(world: World, cfg: SynthConfig) -> list[dict]:
             "driving_command": driving_command(world, step),
             "traffic_lights": [(int(cid), bool(world.light_red(cid, step))) for cid in connectors],
             "cams": cams,
-            "lidar_path": f"{world.name}/MergedPointCloud/{tokens[f]}.pcd" if cfg.lidar else None,
+            "lidar_path": f"{world.name}/MergedPointCloud/{tokens[f]}.pcd" if cfg.lidar and f in recorded else None,
             "sample_prev": tokens[f - 1] if f > 0 else None,
             "sample_next": tokens[f + 1] if f + 1 < n else None,
             "anns": {
