@@ -115,8 +115,12 @@ def paint_ground(world: World, res: float = 0.12, seed: int = 0) -> GroundTextur
     rng = np.random.default_rng(seed)
     noise = rng.normal(0.0, 1.0, material.shape).astype(np.float32)
     shade = 1.0 + 0.06 * noise
-    color = np.clip(base[material] * shade[..., None], 0, 255).astype(np.uint8)
-    return GroundTexture(lo, res, material, color)
+    planes = []
+    for k in range(3):  # channel by channel: 2-D operations, no 3-long inner loops
+        plane = np.take(base[:, k], material)
+        plane *= shade
+        planes.append(np.clip(plane, 0, 255, out=plane).astype(np.uint8))
+    return GroundTexture(lo, res, material, np.stack(planes, axis=-1))
 
 
 def _dashes(line: np.ndarray, on: float = 3.0, off: float = 6.0) -> list[np.ndarray]:
@@ -449,14 +453,10 @@ def cast_lidar(
     refl[down] = np.array([MATERIALS[m][1] for m in range(len(MATERIALS))])[gmat]
     cosine[down] = -dirs[down, 2]
     near = boxes.near(np.array([ex, ey]), 100.0)
-    h_norm = np.hypot(dirs[:, 0], dirs[:, 1])
+    sensors_xy = np.array([ex, ey]) + np.array([lidar[:2] for lidar in LIDARS]) @ rot[:2, :2].T
+    radius = np.hypot(near.half[:, 0], near.half[:, 1]) + 0.05
     for b in range(len(near)):
-        # Only rays whose horizontal line passes within the box's bounding circle can hit it.
-        rel = near.center[b, :2] - origins[:, :2]
-        radius = np.hypot(near.half[b, 0], near.half[b, 1]) + 0.05
-        cand = np.abs(dirs[:, 0] * rel[:, 1] - dirs[:, 1] * rel[:, 0]) < radius * h_norm
-        cand &= (dirs[:, 0] * rel[:, 0] + dirs[:, 1] * rel[:, 1]) > -radius * h_norm
-        idx = np.flatnonzero(cand)
+        idx = _beams_near(near.center[b, :2], radius[b], sensors_xy, eyaw)
         if len(idx) == 0:
             continue
         tb, axis = ray_box(origins[idx], dirs[idx], near.center[b], near.yaw[b], near.half[b])
@@ -482,6 +482,27 @@ def cast_lidar(
         255.0 * refl[keep] * (0.3 + 0.7 * cosine[keep]) * falloff + rng.normal(0, 2.0, keep.sum()), 0, 255
     )
     return np.column_stack([xyz, np.round(intensity), ring[keep], lid[keep]]).astype(np.float32)
+
+
+def _beams_near(center: np.ndarray, radius: float, sensors_xy: np.ndarray, yaw: float) -> np.ndarray:
+    """Indices into `lidar_rays()` of the beams that can hit a box within `radius` of `center` (world xy): per
+    LiDAR, every ring at the azimuths whose horizontal line passes within `radius` ahead (a window of
+    ±asin(radius / distance) around the box's bearing, plus one step), none when the box is out of range."""
+    out, offset = [], 0
+    for (_, _, _, n_ring, n_az, _, _, rmax), xy in zip(LIDARS, sensors_xy):
+        rel = center - xy
+        dist = float(np.hypot(rel[0], rel[1]))
+        if dist <= rmax + radius:
+            if dist <= 1.5 * radius:  # close: every azimuth (the window test needs the box well ahead)
+                az = np.arange(n_az)
+            else:
+                step = 2 * np.pi / n_az
+                bearing = np.arctan2(rel[1], rel[0]) - yaw + np.pi  # in the azimuth grid, which starts at -pi
+                half = np.arcsin(radius / dist) + step
+                az = np.arange(int(np.ceil((bearing - half) / step)), int(np.floor((bearing + half) / step)) + 1) % n_az
+            out.append((offset + n_az * np.arange(n_ring)[:, None] + az[None, :]).ravel())
+        offset += n_ring * n_az
+    return np.concatenate(out) if out else np.zeros(0, np.int64)
 
 
 def ray_box(origins: np.ndarray, dirs: np.ndarray, center: np.ndarray, yaw: float, half: np.ndarray):
