@@ -156,11 +156,11 @@ def _write_log(out: str, cfg: SynthConfig, index: int) -> dict:
 
 def scoring_scenes(world: World, frames: list[dict], cfg: SynthConfig) -> list[ScoringScene]:
     """The scoring scene of every scene window of the log (the reader's windows with cfg.frame_interval)."""
-    return [scoring_scene(world, frames, start + cfg.num_history - 1) for start in _window_starts(cfg)]
+    return [scoring_scene(world, frames, start + cfg.num_history - 1) for start in _window_starts(len(frames), cfg)]
 
 
-def _window_starts(cfg: SynthConfig) -> range:
-    return range(0, cfg.world.num_frames - cfg.num_history - cfg.num_future + 1, cfg.frame_interval)
+def _window_starts(num_frames: int, cfg: SynthConfig) -> range:
+    return range(0, num_frames - cfg.num_history - cfg.num_future + 1, cfg.frame_interval)
 
 
 def recorded_frames(cfg: SynthConfig) -> list[int]:
@@ -173,8 +173,8 @@ def recorded_frames(cfg: SynthConfig) -> list[int]:
     if cfg.sensor_frames == "all":
         return list(range(n))
     if cfg.sensor_frames == "current":
-        return [start + h - 1 for start in _window_starts(cfg)]
-    return sorted({f for start in _window_starts(cfg) for f in range(start, start + h)})
+        return [start + h - 1 for start in _window_starts(n, cfg)]
+    return sorted({f for start in _window_starts(n, cfg) for f in range(start, start + h)})
 
 
 # ---------------------------------------------------------------------------------------------------------
