@@ -58,7 +58,9 @@ def reference_render_camera(
     dirs2, depth2, img2 = dirs.reshape(height, width, 3), depth.reshape(height, width), img.reshape(height, width, 3)
     cb, sb = np.cos(near.yaw)[:, None], np.sin(near.yaw)[:, None]
     local = _CORNERS[None] * near.half[:, None, :]
-    world = np.stack([cb * local[..., 0] - sb * local[..., 1], sb * local[..., 0] + cb * local[..., 1], local[..., 2]], -1)
+    world = np.stack(
+        [cb * local[..., 0] - sb * local[..., 1], sb * local[..., 0] + cb * local[..., 1], local[..., 2]], -1
+    )
     pc = (world + near.center[:, None, :] - origin) @ R
     z = pc[..., 2]
     with np.errstate(divide="ignore", invalid="ignore"):
