@@ -213,8 +213,8 @@ def test_features_are_the_model_batch_and_reproducible(scenes):
     cfg = FeatureConfig.preset("tiny")
     scene = scenes[scenes.tokens[0]]
     a, b = build_features(scene, cfg), build_features(scene, cfg)
-    assert a["image"].shape == (3, 64, 256) and a["lidar_points"].shape == (128, 32, 3)
-    assert a["lidar_centers"].shape == (128, 3) and a["lidar_mask"].dtype == bool
+    assert a["image"].shape == (3, 64, 256) and a["lidar_points"].shape == (64, 32, 3)
+    assert a["lidar_centers"].shape == (64, 3) and a["lidar_mask"].dtype == bool
     assert a["status"].shape == (8,) and a["target"].shape == (8, 3)
     np.testing.assert_array_equal(a["lidar_points"], b["lidar_points"])  # seeded by the scene token
     other = build_features(scenes[scenes.tokens[1]], cfg)
@@ -236,7 +236,7 @@ def test_cache_reuses_detects_stale_and_corrupt_entries(scenes, tmp_path):
     for k in ("image", "lidar_points", "lidar_centers", "lidar_mask", "status", "target"):
         np.testing.assert_array_equal(cached[k], fresh[k])
 
-    other = FeatureCache(tmp_path, replace(cfg, num_pillars=64))  # a changed configuration
+    other = FeatureCache(tmp_path, replace(cfg, num_pillars=32))  # a changed configuration
     assert other.dir != cache.dir and not other.is_valid(scenes[token])
     shutil.copy(cache.path(token), other.path(token))  # even an entry copied across is refused
     with pytest.raises(StaleEntry, match="configuration"):
@@ -270,7 +270,7 @@ def test_dataset_collate_and_per_epoch_resampling(scenes, tmp_path):
     assert batch["token"] == scenes.tokens
     assert batch["image"].shape == (4, 3, 64, 256) and batch["image"].dtype == torch.float32
     assert 0.0 <= batch["image"].min() and batch["image"].max() <= 1.0
-    assert batch["lidar_points"].shape == (4, 128, 32, 3) and batch["lidar_mask"].dtype == torch.bool
+    assert batch["lidar_points"].shape == (4, 64, 32, 3) and batch["lidar_mask"].dtype == torch.bool
     assert batch["status"].shape == (4, 8) and batch["target"].shape == (4, 8, 3)
     loader = torch.utils.data.DataLoader(ds, batch_size=2, collate_fn=collate)
     assert [b["image"].shape[0] for b in loader] == [2, 2]

@@ -44,7 +44,7 @@ def noisy(B: int, seed: int = 1) -> tuple[torch.Tensor, torch.Tensor]:
 
 def test_presets_and_overrides():
     tiny = MojitoConfig.preset("tiny")
-    assert (tiny.image_size, tiny.num_pillars, tiny.points_per_pillar, tiny.point_features) == ((64, 256), 128, 32, 3)
+    assert (tiny.image_size, tiny.num_pillars, tiny.points_per_pillar, tiny.point_features) == ((64, 256), 64, 32, 3)
     paper = MojitoConfig.preset("paper")
     assert (paper.depth, paper.width, paper.image_size, paper.num_pillars, paper.points_per_pillar) == \
         (12, 384, (256, 1024), 512, 64)

@@ -40,9 +40,10 @@ class DemoConfig:
     test_logs: int = 6  # held out, for the report
     camera_width: int = 160  # rendered camera size: the stitched crop (340 x 86) still exceeds the 256 x 64 input
     camera_height: int = 90
-    steps: int = 700  # MOJITO-tiny optimiser steps
+    steps: int = 1400  # MOJITO-tiny optimiser steps
     batch_size: int = 16
     lr: float = 1e-3  # peak lr (the paper's 6e-4 @ 512 would be 3.75e-5 at this batch: far too slow from scratch)
+    ema_decay: float = 0.995  # MOJITO plans with the EMA of its weights (the MLP baseline is NAVSIM's: no EMA)
     mlp_steps: int = 1500
     model: dict[str, Any] = dataclasses.field(default_factory=dict)  # MOJITO-tiny overrides
     figures: int = 6  # held-out scenes drawn in BEV
@@ -105,7 +106,7 @@ def run_demo(cfg: DemoConfig) -> Path:
     log.info("3/5 training MOJITO-tiny (%d steps, batch %d) on %d samples", cfg.steps, cfg.batch_size, len(train_set))
     common = dict(preset="tiny", batch_size=cfg.batch_size, lr=cfg.lr, min_lr=cfg.lr / 50, seed=cfg.seed,
                   device="cpu", log_every=10)
-    mojito_cfg = TrainConfig(agent="mojito", model=dict(cfg.model), max_steps=cfg.steps,
+    mojito_cfg = TrainConfig(agent="mojito", model=dict(cfg.model), max_steps=cfg.steps, ema_decay=cfg.ema_decay,
                              warmup_steps=max(1, cfg.steps // 20), checkpoint_every=max(1, cfg.steps // 4),
                              eval_every=max(1, cfg.steps // 4), out=str(out / "mojito"), **common)
     evaluator = splits.evaluator_for_split(world, "val", model_cfg, limit=48)

@@ -49,8 +49,8 @@ class FeatureConfig:
 
     @classmethod
     def preset(cls, name: str, **overrides) -> "FeatureConfig":
-        """ "paper": 256 x 1024 image, 512 pillars x 64 points; "tiny": 64 x 256, 128 x 32."""
-        presets = {"paper": {}, "tiny": {"image_size": (64, 256), "num_pillars": 128, "points_per_pillar": 32}}
+        """ "paper": 256 x 1024 image, 512 pillars x 64 points; "tiny": 64 x 256, 64 x 32 (the model presets' inputs)."""
+        presets = {"paper": {}, "tiny": {"image_size": (64, 256), "num_pillars": 64, "points_per_pillar": 32}}
         if name not in presets:
             raise ValueError(f"unknown feature preset {name!r}; choose from {sorted(presets)}")
         return replace(cls(), **{**presets[name], **overrides})
