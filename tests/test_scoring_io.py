@@ -182,6 +182,25 @@ def test_many_proposals_equal_single_calls_whatever_the_threads(vectors: Path, c
             assert single[k] == one[k][i], k
 
 
+@pytest.mark.parametrize("case_id, version", [("vis_020", "v2"), ("vis_005", "v1"), ("vis_033_now", "v2")])
+def test_local_index_equals_map_index_even_far_outside(vectors: Path, cases: dict, case_id: str, version: str) -> None:
+    """One proposal gets a map grid over only the ego's reach, a batch of >= 64 one over the whole map: the
+    same answers, also for proposals that leave the reach (their queries fall back to full scans)."""
+    case = cases[case_id]
+    scene = load_metric_cache(vectors / case["files"][version])
+    rng = np.random.default_rng(3)
+    base = np.asarray(case["trajectory"]["poses"])
+    props = base[None] + rng.normal(scale=[0.8, 0.4, 0.05], size=(64, 8, 3)).cumsum(axis=1)
+    props[1:8, :, :2] *= np.arange(2, 9)[:, None, None]  # up to 8x the speed
+    props[8:16, :, 1] += np.linspace(10, 150, 8)[:, None]  # far to the side
+    props[16:20] = -props[16:20]  # backwards
+    many = pdm_score_many(scene, props, num_threads=2)
+    for i in range(len(props)):
+        single = pdm_score(scene, props[i])
+        for k in single:
+            assert single[k] == many[k][i], (i, k)
+
+
 def test_many_scenes(vectors: Path, cases: dict) -> None:
     ids = ["vis_001", "vis_005", "vis_010", "vis_015"]
     scenes = [load_metric_cache(vectors / cases[i]["files"]["v1"]) for i in ids]

@@ -127,9 +127,17 @@ struct PolygonView {
 
 /// A polygon with its edges bucketed into horizontal bands, so that locating a point visits only the
 /// edges whose y-range contains it (same answers as PolygonView::locate, in O(V / bands)).
+///
+/// An `unbanded` one keeps only the view (no allocation) and locates by visiting every edge: for polygons
+/// that queries rarely reach (outside a scene's indexed region).
 class IndexedPolygon {
  public:
   IndexedPolygon() = default;
+  static IndexedPolygon unbanded(const PolygonView& v) {
+    IndexedPolygon p;
+    p.view_ = v;
+    return p;
+  }
   explicit IndexedPolygon(const PolygonView& v) : view_(v) {
     std::size_t nv = 0;
     for (std::int64_t r = v.first_ring; r < v.end_ring; ++r) nv += v.ring_size(r);
@@ -161,10 +169,12 @@ class IndexedPolygon {
   }
 
   const AABB& box() const { return view_.box; }
+  const PolygonView& view() const { return view_; }
 
   /// 1 interior, 0 boundary, -1 exterior.
   int locate(const Vec2& p) const {
     if (!view_.box.contains(p)) return -1;
+    if (band_start_.empty()) return view_.locate(p);  // unbanded (same interior test)
     const int b = band(p.y);
     int counts_small[8] = {0, 0, 0, 0, 0, 0, 0, 0};
     std::vector<int> counts_big;

@@ -240,7 +240,7 @@ double extended_comfort(const Trajectory& now, const Trajectory& prev, double dt
 // prepared scene
 // ------------------------------------------------------------------------------------------------------
 
-PreparedScene::PreparedScene(Scene scene, Version version, int index_cells)
+PreparedScene::PreparedScene(Scene scene, Version version, int index_cells, IndexRegion region)
     : scene_(std::move(scene)), version_(version) {
   const Scene& sc = scene_;
   if (sc.num_steps < kNumSteps) throw std::invalid_argument("scene needs at least 41 observation steps");
@@ -263,12 +263,22 @@ PreparedScene::PreparedScene(Scene scene, Version version, int index_cells)
       if (intersects(ego.data(), 4, eb, sc.box_corners[i].data(), 4, box_aabb_[i]))
         track_removed_[sc.box_track[i]] = 1;
   }
-  build_index(std::clamp(index_cells, 1, 1024));
   centerline_ = Polyline(sc.centerline);
 
   // PDM-Closed reference, re-simulated from the initial state (pitfall 13)
   const auto query = query_times_us(sc.t0_us);
   pdm_sim_ = simulate(interpolate_states(sc.pdm_states, sc.pdm_times_us, query), sc.ego);
+  // v2 human filter: the logged human future, simulated (scored below, without history)
+  has_human_ = version_ == Version::V2 && sc.original && !sc.human_poses.empty();
+  if (has_human_) {
+    std::vector<State> knots;
+    std::vector<std::int64_t> knot_us;
+    reference_knots(sc.ego, sc.t0_us, sc.human_poses, sc.human_interval, knots, knot_us);
+    human_sim_ = simulate(interpolate_states(knots, knot_us, query), sc.ego);
+  }
+  AABB indexed;  // empty: whole map
+  if (region == IndexRegion::kReach) indexed = reach_region();
+  build_index(std::clamp(index_cells, 1, 1024), indexed);
 
   // v2 history for HC: arange(start, end, 0.1 s) without its last element (t-0.1 s missing, pitfall 7)
   if (version_ == Version::V2 && sc.past_states.size() >= 2) {
@@ -282,45 +292,69 @@ PreparedScene::PreparedScene(Scene scene, Version version, int index_cells)
   if (comfort_n >= 8) kernels_ = comfort_kernels(comfort_n, version_);
   pdm_metrics_ = evaluate(pdm_sim_, false, kMultipliers);
 
-  // v2 human filter: the logged human future, simulated and scored alone without history
-  if (version_ == Version::V2 && sc.original && !sc.human_poses.empty()) {
-    std::vector<State> knots;
-    std::vector<std::int64_t> knot_us;
-    reference_knots(sc.ego, sc.t0_us, sc.human_poses, sc.human_interval, knots, knot_us);
-    human_sim_ = simulate(interpolate_states(knots, knot_us, query), sc.ego);
-    human_metrics_ = evaluate(human_sim_, false, kMultipliers | kTtc | kLaneKeeping);
-    has_human_ = true;
-  }
+  if (has_human_) human_metrics_ = evaluate(human_sim_, false, kMultipliers | kTtc | kLaneKeeping);
 }
 
-void PreparedScene::build_index(int index_cells) {
+AABB PreparedScene::reach_region() const {
+  // The ego's footprints over the horizon if it keeps within kReachAccel of its initial speed's distance
+  // (|v0|·T ± ½·a·T² with a generous a), plus the PDM-Closed and human footprints; a proposal leaving this
+  // box costs full scans for its outside queries, never a different answer.
+  constexpr double kHorizonS = 4.0, kReachAccel = 3.0, kMargin = 4.0;
+  const State& e = scene_.ego;
+  const double v0 = std::hypot(e[VX], e[VY]);
+  const double r = v0 * kHorizonS + 0.5 * kReachAccel * kHorizonS * kHorizonS + Vehicle::half_length() + kMargin;
+  AABB box;
+  box.expand({e[X] - r, e[Y] - r});
+  box.expand({e[X] + r, e[Y] + r});
+  for (const Trajectory* t : {&pdm_sim_, &human_sim_})
+    for (const State& s : *t)
+      for (const Vec2& c : ego_coords(s)) box.expand(c);
+  return box;
+}
+
+void PreparedScene::build_index(int index_cells, const AABB& region) {
   const Scene& sc = scene_;
   const std::size_t np = sc.map.size();
-  map_index_.resize(np);
+  std::vector<PolygonView> views(np);
   AABB all;
   for (std::size_t p = 0; p < np; ++p) {
-    map_index_[p] = IndexedPolygon(sc.map.view(p));
-    all.expand({map_index_[p].box().min_x, map_index_[p].box().min_y});
-    all.expand({map_index_[p].box().max_x, map_index_[p].box().max_y});
+    views[p] = sc.map.view(p);
+    all.expand({views[p].box.min_x, views[p].box.min_y});
+    all.expand({views[p].box.max_x, views[p].box.max_y});
     if (sc.map_layer[p] == layer::INTERSECTION) intersection_polys_.push_back(static_cast<int>(p));
   }
   red_views_.resize(sc.red_lights.size());
   for (std::size_t p = 0; p < red_views_.size(); ++p) red_views_[p] = sc.red_lights.view(p);
-  // Classified uniform grid: for every polygon, the cells its boundary may touch (edge boxes, padded) need
-  // the exact test; every other cell of its box is wholly inside or wholly outside (a closed cell that no
-  // edge touches cannot contain boundary points), decided once with the exact test at the cell centre.
-  // Most point queries then answer without visiting an edge.
-  if (np == 0) return;
-  const double w = std::max(all.max_x - all.min_x, 1e-6), h = std::max(all.max_y - all.min_y, 1e-6);
+  // Classified uniform grid over the region (the whole map unless given): for every polygon, the cells its
+  // boundary may touch (edge boxes, padded) need the exact test; every other cell of its box is wholly
+  // inside or wholly outside (a closed cell that no edge touches cannot contain boundary points), decided
+  // once with the exact test at the cell centre. Most point queries then answer without visiting an edge.
+  // Points outside the grid take the exact test against every polygon.
+  map_index_.resize(np);
+  AABB g = all;
+  if (region.min_x <= region.max_x) {
+    g.min_x = std::max(g.min_x, region.min_x), g.max_x = std::min(g.max_x, region.max_x);
+    g.min_y = std::max(g.min_y, region.min_y), g.max_y = std::min(g.max_y, region.max_y);
+  }
+  if (np == 0 || !(g.min_x <= g.max_x && g.min_y <= g.max_y)) {  // nothing to grid: full scans
+    for (std::size_t p = 0; p < np; ++p) map_index_[p] = IndexedPolygon::unbanded(views[p]);
+    return;
+  }
+  const double w = std::max(g.max_x - g.min_x, 1e-6), h = std::max(g.max_y - g.min_y, 1e-6);
   grid_cell_ = std::max(w, h) / index_cells;
   grid_cell_ = std::max(grid_cell_, 0.25);
   grid_nx_ = std::max(1, static_cast<int>(std::ceil(w / grid_cell_)));
   grid_ny_ = std::max(1, static_cast<int>(std::ceil(h / grid_cell_)));
-  grid_x0_ = all.min_x;
-  grid_y0_ = all.min_y;
+  grid_x0_ = g.min_x;
+  grid_y0_ = g.min_y;
   // pad edge boxes far beyond the rounding of the cell-index arithmetic (ulp of the coordinates)
   const double extent = std::max({1.0, std::fabs(all.min_x), std::fabs(all.max_x), std::fabs(all.min_y), std::fabs(all.max_y)});
   const double pad = 1e-9 * extent + 1e-9;
+  // the grid's closed extent (its last cells may reach past the region), padded: a polygon or edge whose
+  // box misses it touches no cell
+  AABB ext;
+  ext.expand({grid_x0_ - pad, grid_y0_ - pad});
+  ext.expand({grid_x0_ + grid_nx_ * grid_cell_ + pad, grid_y0_ + grid_ny_ * grid_cell_ + pad});
   // clamp(floor(t)) as clamp(truncate(t)): they differ only for t < 0, where both clamp to 0 (and the
   // truncation is no libm call on x86-64 without SSE4.1)
   auto cx_of = [&](double x) { return std::clamp(static_cast<int>((x - grid_x0_) / grid_cell_), 0, grid_nx_ - 1); };
@@ -330,19 +364,26 @@ void PreparedScene::build_index(int index_cells) {
   std::vector<std::pair<std::uint32_t, std::int32_t>> entries;
   std::vector<std::uint8_t> state;  // per cell of the polygon's box: 0 unknown, 1 boundary
   for (std::size_t p = 0; p < np; ++p) {
-    const AABB& b = map_index_[p].box();
+    const AABB& b = views[p].box;
+    if (!(b.max_x >= ext.min_x && b.min_x <= ext.max_x && b.max_y >= ext.min_y && b.min_y <= ext.max_y)) {
+      map_index_[p] = IndexedPolygon::unbanded(views[p]);  // never in a cell: full scans only
+      continue;
+    }
+    map_index_[p] = IndexedPolygon(views[p]);
     const int x0 = cx_of(b.min_x - pad), x1 = cx_of(b.max_x + pad), y0 = cy_of(b.min_y - pad), y1 = cy_of(b.max_y + pad);
     const int bw = x1 - x0 + 1, bh = y1 - y0 + 1;
     state.assign(static_cast<std::size_t>(bw) * bh, 0);
-    const PolygonView v = sc.map.view(p);
+    const PolygonView& v = views[p];
     for (std::int64_t r = v.first_ring; r < v.end_ring; ++r) {
       const Vec2* ring = v.ring(r);
       const std::size_t n = v.ring_size(r);
       for (std::size_t i = 0; i < n; ++i) {
         const Vec2& a = ring[i];
         const Vec2& c = ring[i + 1 == n ? 0 : i + 1];
-        const int ex0 = cx_of(std::min(a.x, c.x) - pad), ex1 = cx_of(std::max(a.x, c.x) + pad);
-        const int ey0 = cy_of(std::min(a.y, c.y) - pad), ey1 = cy_of(std::max(a.y, c.y) + pad);
+        const double lx = std::min(a.x, c.x) - pad, hx = std::max(a.x, c.x) + pad;
+        const double ly = std::min(a.y, c.y) - pad, hy = std::max(a.y, c.y) + pad;
+        if (!(hx >= ext.min_x && lx <= ext.max_x && hy >= ext.min_y && ly <= ext.max_y)) continue;
+        const int ex0 = cx_of(lx), ex1 = cx_of(hx), ey0 = cy_of(ly), ey1 = cy_of(hy);
         for (int gy = ey0; gy <= ey1; ++gy)
           for (int gx = ex0; gx <= ex1; ++gx) state[static_cast<std::size_t>(gy - y0) * bw + (gx - x0)] = 1;
       }
@@ -388,10 +429,9 @@ void PreparedScene::build_index(int index_cells) {
 /// hits = the map polygons strictly containing p (classified grid, exact test in boundary cells).
 void PreparedScene::point_hits(const Vec2& p, std::vector<int>& hits) const {
   hits.clear();
-  if (grid_nx_ == 0) return;
   const double fx = (p.x - grid_x0_) / grid_cell_, fy = (p.y - grid_y0_) / grid_cell_;  // floor = truncation >= 0
   if (!(fx >= 0.0 && fy >= 0.0 && fx < grid_nx_ && fy < grid_ny_)) {
-    // outside the grid: only polygons whose (padded) boxes reach here, i.e. none, unless on the far border
+    // outside the grid (or no grid): the exact test against every polygon (its box test first)
     for (std::size_t poly = 0; poly < map_index_.size(); ++poly)
       if (map_index_[poly].contains_strict(p)) hits.push_back(static_cast<int>(poly));
     return;
@@ -422,7 +462,7 @@ ProposalMetrics PreparedScene::evaluate(const Trajectory& states, bool history, 
   }
 
   // --- ego areas (§5.1)
-  std::vector<std::uint8_t> multiple(n, 0), nondrivable(n, 0), oncoming(n, 0);
+  std::vector<std::uint8_t> multiple(n, 0), nondrivable(n, 0), oncoming(n, 0), centre_in_inter(n, 0);
   std::vector<int> hits, lanes;
   for (int k = 0; k < n; ++k) {
     lanes.clear();
@@ -450,9 +490,13 @@ ProposalMetrics PreparedScene::evaluate(const Trajectory& states, bool history, 
     multiple[k] = distinct > 1 && !single_lane;
     nondrivable[k] = !(corner_drivable[0] && corner_drivable[1] && corner_drivable[2] && corner_drivable[3]);
     point_hits(coords[k][4], hits);
-    bool on_route = false;
-    for (int p : hits) on_route = on_route || sc.map_on_route[p];
+    bool on_route = false, inter = false;
+    for (int p : hits) {
+      on_route = on_route || sc.map_on_route[p];
+      inter = inter || sc.map_layer[p] == layer::INTERSECTION;  // = in_intersection(centre)
+    }
     oncoming[k] = !on_route;
+    centre_in_inter[k] = inter;
   }
 
   // --- NC (§5.2)
@@ -498,7 +542,7 @@ ProposalMetrics PreparedScene::evaluate(const Trajectory& states, bool history, 
     std::vector<double> prog(n, 0.0);
     for (int k = 1; k < n; ++k) {
       if (!oncoming[k]) continue;
-      if (version_ == Version::V2 && in_intersection(coords[k][4])) continue;
+      if (version_ == Version::V2 && centre_in_inter[k]) continue;
       prog[k] = dist(coords[k][4], coords[k - 1][4]);  // np.linalg.norm: sqrt of the sum of squares
     }
     double worst = -std::numeric_limits<double>::infinity();
@@ -566,7 +610,7 @@ ProposalMetrics PreparedScene::evaluate(const Trajectory& states, bool history, 
     int run = 0;
     for (int k = 0; k < n; ++k) {
       const Vec2& c = coords[k][4];
-      if (in_intersection(c)) continue;
+      if (centre_in_inter[k]) continue;
       run = centerline_.distance(c) > kLaneDeviation ? run + 1 : 0;
       if (run >= kLaneSteps) {
         m.lk = 0.0;

@@ -116,9 +116,17 @@ std::shared_ptr<const ComfortKernels> comfort_kernels(int n, Version version);
 
 class PreparedScene {
  public:
-  /// index_cells: cells along the longer side of the map's classified grid (finer grids answer more point
-  /// queries without an edge test but take longer to build: 64 suits one proposal, 128+ many proposals).
-  PreparedScene(Scene scene, Version version, int index_cells = 64);
+  /// Which part of the map the classified grid covers (queries elsewhere take the exact test against every
+  /// polygon, so both give the same answers; only the cost differs).
+  enum class IndexRegion {
+    kMap,    // the whole map: for many proposals
+    kReach,  // what the ego can reach in the horizon at plausible speeds, plus the PDM-Closed and human
+             // footprints: far cheaper to build, for one or a few proposals
+  };
+
+  /// index_cells: cells along the longer side of the indexed region (finer grids answer more point queries
+  /// without an edge test but take longer to build).
+  PreparedScene(Scene scene, Version version, int index_cells = 64, IndexRegion region = IndexRegion::kMap);
 
   /// Scores one trajectory (T poses (x, y, heading), interval dt seconds, ego rear-axle frame).
   Result score(const std::vector<std::array<double, 3>>& poses, double dt) const;
@@ -138,7 +146,8 @@ class PreparedScene {
   ProposalMetrics evaluate(const Trajectory& states, bool history, unsigned needs = kAll) const;
 
  private:
-  void build_index(int cells);
+  void build_index(int cells, const AABB& region);
+  AABB reach_region() const;
   void point_hits(const Vec2& p, std::vector<int>& hits) const;
   bool in_intersection(const Vec2& p) const;
 
@@ -147,7 +156,7 @@ class PreparedScene {
   std::vector<std::uint8_t> track_removed_;  // v2 log replay: tracks overlapping the ego at t0
   std::vector<Vec2> box_centroid_;
   std::vector<AABB> box_aabb_;
-  std::vector<IndexedPolygon> map_index_;
+  std::vector<IndexedPolygon> map_index_;  // banded where the polygon meets the grid, else unbanded
   std::vector<PolygonView> red_views_;
   std::vector<int> intersection_polys_;
   // uniform grid over the map polygons' boxes

@@ -30,8 +30,9 @@ V2_COLUMNS = (
 )  # fmt: skip
 EC_COLUMNS = ("two_frame_extended_comfort", "epdms")
 
-# cells along the longer side of the classified map grid: coarse for a few proposals (cheap to build),
-# dense for batches (more cells answered without an edge test)
+# cells along the longer side of the classified map grid. Few proposals: a grid over only the region the
+# ego can plausibly reach (cheap to build; queries outside it take the exact full scan, same answers);
+# batches: the whole map, dense (more cells answered without an edge test)
 INDEX_CELLS_SINGLE = 64
 INDEX_CELLS_DENSE = 192
 # stand-ins for absent optional fields (read only)
@@ -52,7 +53,8 @@ def _version(scene: ScoringScene, version: str | None) -> int:
 def prepare(scene: ScoringScene, version: str | None = None, *, dense_index: bool = False) -> _core.PreparedScene:
     """The C++ scene (spatial index, simulated PDM-Closed and human), cached on the scene object.
 
-    dense_index: a finer map grid, slower to build but faster per proposal (used for batches).
+    dense_index: a fine grid over the whole map, slower to build but faster per proposal (used for batches);
+    otherwise a grid over the region the ego can reach (same answers everywhere).
     A `ScoringScene` is treated as immutable once scored; call `scene.__dict__.pop('_prepared', None)` after
     editing one in place."""
     v = _version(scene, version)
@@ -79,6 +81,7 @@ def prepare(scene: ScoringScene, version: str | None = None, *, dense_index: boo
         centerline=scene.centerline, red_xy=r.xy, red_ring_start=r.ring_start, red_poly_ring_start=r.poly_ring_start,
         red_light_step=scene.red_light_step, human_poses=human, human_interval=float(scene.human_interval),
         past_states=past, past_times_us=past_t, index_cells=INDEX_CELLS_DENSE if dense_index else INDEX_CELLS_SINGLE,
+        local_index=not dense_index,
     )  # fmt: skip
     cache[key] = prepared
     return prepared
