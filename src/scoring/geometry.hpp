@@ -138,13 +138,27 @@ class IndexedPolygon {
     p.view_ = v;
     return p;
   }
-  explicit IndexedPolygon(const PolygonView& v) : view_(v) {
+  /// Bands over the polygon's y-range, or only its part within [y_lo, y_hi] (points outside that slab are
+  /// located by visiting every edge: the same answers).
+  explicit IndexedPolygon(const PolygonView& v, double y_lo = -std::numeric_limits<double>::infinity(),
+                          double y_hi = std::numeric_limits<double>::infinity())
+      : view_(v) {
+    y0_ = std::max(v.box.min_y, y_lo);
+    y1_ = std::min(v.box.max_y, y_hi);
+    if (!(y0_ <= y1_)) return;  // no slab: unbanded
     std::size_t nv = 0;
-    for (std::int64_t r = v.first_ring; r < v.end_ring; ++r) nv += v.ring_size(r);
+    for (std::int64_t r = v.first_ring; r < v.end_ring; ++r) {
+      const Vec2* ring = v.ring(r);
+      const std::size_t n = v.ring_size(r);
+      for (std::size_t i = 0; i < n; ++i) {
+        const Vec2& a = ring[i];
+        const Vec2& b = ring[i + 1 == n ? 0 : i + 1];
+        nv += std::max(a.y, b.y) >= y0_ && std::min(a.y, b.y) <= y1_;
+      }
+    }
     bands_ = static_cast<int>(std::clamp<std::size_t>(nv / 8, 1, 128));
-    y0_ = v.box.min_y;
-    band_h_ = std::max((v.box.max_y - v.box.min_y) / bands_, 1e-12);
-    // two passes (count, then fill) into one CSR array of edges per band
+    band_h_ = std::max((y1_ - y0_) / bands_, 1e-12);
+    // two passes (count, then fill) into one CSR array of edges per band (edges meeting the slab)
     band_start_.assign(bands_ + 1, 0);
     auto for_each_edge = [&](auto&& fn) {
       for (std::int64_t r = v.first_ring; r < v.end_ring; ++r) {
@@ -152,7 +166,8 @@ class IndexedPolygon {
         const std::size_t n = v.ring_size(r);
         for (std::size_t i = 0; i < n; ++i) {
           const Edge e{ring[i], ring[i + 1 == n ? 0 : i + 1], static_cast<int>(r - v.first_ring)};
-          fn(e, band(std::min(e.a.y, e.b.y)), band(std::max(e.a.y, e.b.y)));
+          const double lo = std::min(e.a.y, e.b.y), hi = std::max(e.a.y, e.b.y);
+          if (hi >= y0_ && lo <= y1_) fn(e, band(lo), band(hi));
         }
       }
     };
@@ -174,7 +189,7 @@ class IndexedPolygon {
   /// 1 interior, 0 boundary, -1 exterior.
   int locate(const Vec2& p) const {
     if (!view_.box.contains(p)) return -1;
-    if (band_start_.empty()) return view_.locate(p);  // unbanded (same interior test)
+    if (band_start_.empty() || !(p.y >= y0_ && p.y <= y1_)) return view_.locate(p);  // unbanded: same test
     const int b = band(p.y);
     int counts_small[8] = {0, 0, 0, 0, 0, 0, 0, 0};
     std::vector<int> counts_big;
@@ -207,7 +222,7 @@ class IndexedPolygon {
     return std::min(static_cast<int>(f), bands_ - 1);
   }
   PolygonView view_;
-  double y0_ = 0.0, band_h_ = 1.0;
+  double y0_ = 0.0, y1_ = 0.0, band_h_ = 1.0;
   int bands_ = 1, rings_ = 1;
   std::vector<std::size_t> band_start_;
   std::vector<Edge> edges_;

@@ -9,6 +9,9 @@
 namespace mojito::scoring {
 namespace {
 
+// margin (m) of the single-proposal map grid around the initial, PDM-Closed and human footprints
+constexpr double kReachMargin = 10.0;
+
 constexpr double kPi = 3.14159265358979311600;
 
 // PDMScorerConfig (v1.1 default_scoring_parameters.yaml, v2.2 pdm_scorer.yaml)
@@ -296,19 +299,15 @@ PreparedScene::PreparedScene(Scene scene, Version version, int index_cells, Inde
 }
 
 AABB PreparedScene::reach_region() const {
-  // The ego's footprints over the horizon if it keeps within kReachAccel of its initial speed's distance
-  // (|v0|·T ± ½·a·T² with a generous a), plus the PDM-Closed and human footprints; a proposal leaving this
-  // box costs full scans for its outside queries, never a different answer.
-  constexpr double kHorizonS = 4.0, kReachAccel = 3.0, kMargin = 4.0;
-  const State& e = scene_.ego;
-  const double v0 = std::hypot(e[VX], e[VY]);
-  const double r = v0 * kHorizonS + 0.5 * kReachAccel * kHorizonS * kHorizonS + Vehicle::half_length() + kMargin;
+  // The initial, PDM-Closed and human footprints with a margin: where proposals that resemble them query
+  // the map. A proposal leaving this box costs full scans for its outside queries, never another answer.
+  const double m = kReachMargin;
   AABB box;
-  box.expand({e[X] - r, e[Y] - r});
-  box.expand({e[X] + r, e[Y] + r});
+  for (const Vec2& c : ego_coords(scene_.ego)) box.expand(c);
   for (const Trajectory* t : {&pdm_sim_, &human_sim_})
     for (const State& s : *t)
       for (const Vec2& c : ego_coords(s)) box.expand(c);
+  box.min_x -= m, box.min_y -= m, box.max_x += m, box.max_y += m;
   return box;
 }
 
@@ -369,7 +368,7 @@ void PreparedScene::build_index(int index_cells, const AABB& region) {
       map_index_[p] = IndexedPolygon::unbanded(views[p]);  // never in a cell: full scans only
       continue;
     }
-    map_index_[p] = IndexedPolygon(views[p]);
+    map_index_[p] = IndexedPolygon(views[p], ext.min_y, ext.max_y);  // bands where grid cells need them
     const int x0 = cx_of(b.min_x - pad), x1 = cx_of(b.max_x + pad), y0 = cy_of(b.min_y - pad), y1 = cy_of(b.max_y + pad);
     const int bw = x1 - x0 + 1, bh = y1 - y0 + 1;
     state.assign(static_cast<std::size_t>(bw) * bh, 0);

@@ -120,8 +120,8 @@ class PreparedScene {
   /// polygon, so both give the same answers; only the cost differs).
   enum class IndexRegion {
     kMap,    // the whole map: for many proposals
-    kReach,  // what the ego can reach in the horizon at plausible speeds, plus the PDM-Closed and human
-             // footprints: far cheaper to build, for one or a few proposals
+    kReach,  // the initial, PDM-Closed and human footprints plus a margin (where proposals like them
+             // query): far cheaper to build, for one or a few proposals
   };
 
   /// index_cells: cells along the longer side of the indexed region (finer grids answer more point queries

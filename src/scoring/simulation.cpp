@@ -71,25 +71,31 @@ struct Profiles {
 /// covers rows i >= j with coefficient f_j·u_i (f_0 = dt, f_j = dt² otherwise), i.e.
 /// (AᵀA)[j][k] = f_j f_k Σ_{i >= max(j,k)} w_i and (Aᵀy)[j] = f_j Σ_{i >= j} z_i. Both fits of
 /// batch_lqr_utils have this structure, so the normal matrix is built in O(n²) instead of O(n³).
-Eigen::VectorXd solve_triangular_design(const std::vector<double>& w, const std::vector<double>& z,
-                                        const Eigen::MatrixXd& penalty) {
+/// The penalty P is diagonal (diag0 at (0, 0), diag elsewhere) plus `last` at (n-1, n-2) and (n-2, n-1).
+/// Only the lower triangle is filled and factorised in place: Eigen's LLT<Lower> reads nothing else, so
+/// this is the same arithmetic as LLT(full matrix).solve without the copies.
+Eigen::VectorXd solve_triangular_design(const std::vector<double>& w, const std::vector<double>& z, double diag0,
+                                        double diag, double last) {
   const int n = static_cast<int>(w.size());
   std::vector<double> sw(n + 1, 0.0), sz(n + 1, 0.0);
   for (int i = n - 1; i >= 0; --i) {
     sw[i] = sw[i + 1] + w[i];
     sz[i] = sz[i + 1] + z[i];
   }
-  Eigen::MatrixXd N = penalty;
+  Eigen::MatrixXd N(n, n);
   Eigen::VectorXd rhs(n);
-  for (int j = 0; j < n; ++j) {
-    const double fj = j == 0 ? kDt : kDt * kDt;
-    rhs(j) = fj * sz[j];
-    for (int k = 0; k < n; ++k) {
-      const double fk = k == 0 ? kDt : kDt * kDt;
-      N(j, k) += fj * fk * sw[std::max(j, k)];
+  for (int k = 0; k < n; ++k) {
+    const double fk = k == 0 ? kDt : kDt * kDt;
+    rhs(k) = fk * sz[k];
+    for (int j = k; j < n; ++j) {
+      const double fj = j == 0 ? kDt : kDt * kDt;
+      const double pen = j == k ? (j == 0 ? diag0 : diag) : (j == n - 1 && k == n - 2 ? last : 0.0);
+      N(j, k) = pen + fj * fk * sw[j];
     }
   }
-  return N.llt().solve(rhs);
+  Eigen::LLT<Eigen::Ref<Eigen::MatrixXd>> llt(N);
+  llt.solveInPlace(rhs);
+  return rhs;
 }
 
 /// Velocity and curvature profiles of the reference poses (batch_lqr_utils, §3.3 incl. the banded-matrix bug).
@@ -105,10 +111,7 @@ Profiles fit_profiles(const Trajectory& ref) {
   // jerk penalty λ·RᵀR with R = [0 | banded(M-2)] as the official code builds it: the overwrite leaves -1 on
   // the diagonal (columns 1 .. M-2) and a single +1 at (M-3, M-1), so RᵀR = diag(0, 1, …, 1) plus ∓1 at
   // the last 2 x 2 block.
-  Eigen::MatrixXd P = Eigen::MatrixXd::Zero(M, M);
-  for (int c = 1; c < M; ++c) P(c, c) = kJerkPenalty;
-  P(M - 2, M - 1) = P(M - 1, M - 2) = -kJerkPenalty;
-  const Eigen::VectorXd x = solve_triangular_design(w, z, P);
+  const Eigen::VectorXd x = solve_triangular_design(w, z, 0.0, kJerkPenalty, -kJerkPenalty);
   Profiles out;
   out.velocity = profile(x(0), x.data() + 1, M - 1);
 
@@ -119,9 +122,8 @@ Profiles fit_profiles(const Trajectory& ref) {
     w2[i] = v * v;
     z2[i] = v * normalize_angle(ref[i + 1][HEADING] - ref[i][HEADING]);
   }
-  Eigen::MatrixXd Q = kCurvatureRatePenalty * Eigen::MatrixXd::Identity(M, M);
-  Q(0, 0) = kInitialCurvaturePenalty;
-  const Eigen::VectorXd k = solve_triangular_design(w2, z2, Q);
+  // curvature-rate penalty λ·I with the first entry replaced (no off-diagonal term)
+  const Eigen::VectorXd k = solve_triangular_design(w2, z2, kInitialCurvaturePenalty, kCurvatureRatePenalty, 0.0);
   out.curvature = profile(k(0), k.data() + 1, M - 1);
   return out;
 }

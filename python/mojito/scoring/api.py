@@ -33,7 +33,7 @@ EC_COLUMNS = ("two_frame_extended_comfort", "epdms")
 # cells along the longer side of the classified map grid. Few proposals: a grid over only the region the
 # ego can plausibly reach (cheap to build; queries outside it take the exact full scan, same answers);
 # batches: the whole map, dense (more cells answered without an edge test)
-INDEX_CELLS_SINGLE = 64
+INDEX_CELLS_SINGLE = 32
 INDEX_CELLS_DENSE = 192
 # stand-ins for absent optional fields (read only)
 _NO_PAST, _NO_PAST_TIMES, _NO_HUMAN = np.zeros((0, 11)), np.zeros(0, np.int64), np.zeros((0, 3))
