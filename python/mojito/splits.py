@@ -77,17 +77,21 @@ def feature_datasets(root: str | Path, train_split: str, val_split: str, model_c
 
 
 class StatusOnly(Dataset):
-    """A view of a feature dataset with only `status` and `target` (what the ego-status MLP reads)."""
+    """A view of a feature dataset with only `status` and `target` (what the ego-status MLP reads), kept in
+    memory after the first read: the MLP would otherwise decode a whole cache entry (image, LiDAR) per sample."""
 
     def __init__(self, base: Dataset):
         self.base = base
+        self._items: dict[int, dict[str, Any]] = {}
 
     def __len__(self) -> int:
         return len(self.base)
 
     def __getitem__(self, i: int) -> dict[str, Any]:
-        item = self.base[i]
-        return {"token": item["token"], "status": item["status"], "target": item["target"]}
+        if i not in self._items:
+            item = self.base[i]
+            self._items[i] = {"token": item["token"], "status": item["status"], "target": item["target"]}
+        return self._items[i]
 
 
 def status_only(dataset: Dataset | None) -> Dataset | None:
