@@ -16,12 +16,12 @@ from mojito.data.render import (
     GroundTexture,
     _clipped_footprint,
     _face_normal,
+    camera_pose,
     intrinsics,
     paint_ground,
     ray_box,
     render_camera,
     scene_boxes,
-    sensor2lidar_rotation,
 )
 from mojito.data.world import FRAME_STEPS, WorldConfig, make_world
 
@@ -35,14 +35,7 @@ def reference_render_camera(
     u, v = np.meshgrid(np.arange(width) + 0.5, np.arange(height) + 0.5)
     rays = np.stack([(u - K[0, 2]) / K[0, 0], (v - K[1, 2]) / K[1, 1], np.ones_like(u)], axis=-1).reshape(-1, 3)
     rays = (rays / np.linalg.norm(rays, axis=1, keepdims=True)).astype(np.float32)
-    ex, ey, eyaw = ego_pose
-    c, s = np.cos(eyaw), np.sin(eyaw)
-    mx, my, mz, myaw = mount
-    origin = np.array([ex + c * mx - s * my, ey + s * mx + c * my, mz])
-    R = np.zeros((3, 3))
-    R[:2, :2] = [[c, -s], [s, c]]
-    R[2, 2] = 1.0
-    R = R @ sensor2lidar_rotation(myaw)
+    origin, R = camera_pose(ego_pose, mount)  # the pose maths of both renderers
     R32 = R.astype(np.float32)
     dirs = rays[:, :1] * R32[:, 0] + rays[:, 1:2] * R32[:, 1] + rays[:, 2:] * R32[:, 2]
     elev = np.clip(dirs[:, 2], 0.0, 1.0)[:, None]

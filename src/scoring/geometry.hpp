@@ -110,6 +110,16 @@ struct PolygonView {
   const Vec2* ring(std::int64_t r) const { return xy + ring_start[r]; }
   std::size_t ring_size(std::int64_t r) const { return static_cast<std::size_t>(ring_start[r + 1] - ring_start[r]); }
 
+  /// Calls fn(a, b, ring) for every edge a -> b of every ring (closing edges included; ring 0 the exterior).
+  template <class Fn>
+  void for_each_edge(Fn&& fn) const {
+    for (std::int64_t r = first_ring; r < end_ring; ++r) {
+      const Vec2* pts = ring(r);
+      const std::size_t n = ring_size(r);
+      for (std::size_t i = 0; i < n; ++i) fn(pts[i], pts[i + 1 == n ? 0 : i + 1], static_cast<int>(r - first_ring));
+    }
+  }
+
   /// 1 interior, 0 boundary, -1 exterior (holes are exterior, their rings boundary).
   int locate(const Vec2& p) const {
     if (!box.contains(p)) return -1;
@@ -147,29 +157,17 @@ class IndexedPolygon {
     y1_ = std::min(v.box.max_y, y_hi);
     if (!(y0_ <= y1_)) return;  // no slab: unbanded
     std::size_t nv = 0;
-    for (std::int64_t r = v.first_ring; r < v.end_ring; ++r) {
-      const Vec2* ring = v.ring(r);
-      const std::size_t n = v.ring_size(r);
-      for (std::size_t i = 0; i < n; ++i) {
-        const Vec2& a = ring[i];
-        const Vec2& b = ring[i + 1 == n ? 0 : i + 1];
-        nv += std::max(a.y, b.y) >= y0_ && std::min(a.y, b.y) <= y1_;
-      }
-    }
+    v.for_each_edge([&](const Vec2& a, const Vec2& b, int) { nv += std::max(a.y, b.y) >= y0_ && std::min(a.y, b.y) <= y1_; });
     bands_ = static_cast<int>(std::clamp<std::size_t>(nv / 8, 1, 128));
     band_h_ = std::max((y1_ - y0_) / bands_, 1e-12);
     // two passes (count, then fill) into one CSR array of edges per band (edges meeting the slab)
     band_start_.assign(bands_ + 1, 0);
     auto for_each_edge = [&](auto&& fn) {
-      for (std::int64_t r = v.first_ring; r < v.end_ring; ++r) {
-        const Vec2* ring = v.ring(r);
-        const std::size_t n = v.ring_size(r);
-        for (std::size_t i = 0; i < n; ++i) {
-          const Edge e{ring[i], ring[i + 1 == n ? 0 : i + 1], static_cast<int>(r - v.first_ring)};
-          const double lo = std::min(e.a.y, e.b.y), hi = std::max(e.a.y, e.b.y);
-          if (hi >= y0_ && lo <= y1_) fn(e, band(lo), band(hi));
-        }
-      }
+      v.for_each_edge([&](const Vec2& a, const Vec2& b, int ring) {
+        const Edge e{a, b, ring};
+        const double lo = std::min(e.a.y, e.b.y), hi = std::max(e.a.y, e.b.y);
+        if (hi >= y0_ && lo <= y1_) fn(e, band(lo), band(hi));
+      });
     };
     for_each_edge([&](const Edge&, int b0, int b1) {
       for (int b = b0; b <= b1; ++b) ++band_start_[b + 1];

@@ -373,20 +373,14 @@ void PreparedScene::build_index(int index_cells, const AABB& region) {
     const int bw = x1 - x0 + 1, bh = y1 - y0 + 1;
     state.assign(static_cast<std::size_t>(bw) * bh, 0);
     const PolygonView& v = views[p];
-    for (std::int64_t r = v.first_ring; r < v.end_ring; ++r) {
-      const Vec2* ring = v.ring(r);
-      const std::size_t n = v.ring_size(r);
-      for (std::size_t i = 0; i < n; ++i) {
-        const Vec2& a = ring[i];
-        const Vec2& c = ring[i + 1 == n ? 0 : i + 1];
-        const double lx = std::min(a.x, c.x) - pad, hx = std::max(a.x, c.x) + pad;
-        const double ly = std::min(a.y, c.y) - pad, hy = std::max(a.y, c.y) + pad;
-        if (!(hx >= ext.min_x && lx <= ext.max_x && hy >= ext.min_y && ly <= ext.max_y)) continue;
-        const int ex0 = cx_of(lx), ex1 = cx_of(hx), ey0 = cy_of(ly), ey1 = cy_of(hy);
-        for (int gy = ey0; gy <= ey1; ++gy)
-          for (int gx = ex0; gx <= ex1; ++gx) state[static_cast<std::size_t>(gy - y0) * bw + (gx - x0)] = 1;
-      }
-    }
+    v.for_each_edge([&](const Vec2& a, const Vec2& c, int) {
+      const double lx = std::min(a.x, c.x) - pad, hx = std::max(a.x, c.x) + pad;
+      const double ly = std::min(a.y, c.y) - pad, hy = std::max(a.y, c.y) + pad;
+      if (!(hx >= ext.min_x && lx <= ext.max_x && hy >= ext.min_y && ly <= ext.max_y)) return;
+      const int ex0 = cx_of(lx), ex1 = cx_of(hx), ey0 = cy_of(ly), ey1 = cy_of(hy);
+      for (int gy = ey0; gy <= ey1; ++gy)
+        for (int gx = ex0; gx <= ex1; ++gx) state[static_cast<std::size_t>(gy - y0) * bw + (gx - x0)] = 1;
+    });
     // classify the non-boundary cells; a run of them shares one state, taken from the cell below when that
     // one is a non-boundary cell too (their shared side touches no edge), else from one exact test
     constexpr std::uint8_t kBoundary = 1, kOutside = 2, kInside = 3;

@@ -61,6 +61,19 @@ def intrinsics(width: int, height: int) -> np.ndarray:
     return np.array([[f, 0.0, width / 2.0], [0.0, f, height / 2.0], [0.0, 0.0, 1.0]])
 
 
+def camera_pose(ego_pose: np.ndarray, mount: tuple) -> tuple[np.ndarray, np.ndarray]:
+    """World position (3,) and rotation (3, 3), camera axes -> world, of a camera `mount` (x, y, z, yaw in the
+    ego frame) on the ego at `ego_pose` (x, y, yaw)."""
+    ex, ey, eyaw = ego_pose
+    c, s = np.cos(eyaw), np.sin(eyaw)
+    mx, my, mz, myaw = mount
+    origin = np.array([ex + c * mx - s * my, ey + s * mx + c * my, mz])
+    R = np.zeros((3, 3))
+    R[:2, :2] = [[c, -s], [s, c]]
+    R[2, 2] = 1.0
+    return origin, R @ sensor2lidar_rotation(myaw)
+
+
 def sensor2lidar_rotation(yaw: float) -> np.ndarray:
     """Rotation taking camera axes (x right, y down, z forward) into the LiDAR/ego frame."""
     c, s = np.cos(yaw), np.sin(yaw)
@@ -270,16 +283,9 @@ def render_camera(
     from per-column and per-row slab distances.
     """
     K = intrinsics(width, height)
-    ex, ey, eyaw = ego_pose
-    c, s = np.cos(eyaw), np.sin(eyaw)
-    mx, my, mz, myaw = mount
-    origin = np.array([ex + c * mx - s * my, ey + s * mx + c * my, mz])
-    R = np.zeros((3, 3))
-    R[:2, :2] = [[c, -s], [s, c]]
-    R[2, 2] = 1.0
-    R = R @ sensor2lidar_rotation(myaw)  # camera axes -> world
+    origin, R = camera_pose(ego_pose, mount)
     fwd, right = R[:2, 2], R[:2, 0]  # world xy of the optical axis and of the image x axis
-    grid = _camera_grid(width, height, float(mz))
+    grid = _camera_grid(width, height, float(mount[2]))
     img = np.empty((height, width * 3), np.uint8)  # RGB bytes of a row side by side: no 3-long inner loops
     img[: grid.ground_row] = grid.sky.reshape(grid.ground_row, -1)
     img[grid.ground_row :] = _ground(texture, grid, origin, fwd, right)
