@@ -270,8 +270,8 @@ class _CsvLog:
 class WeightAverage:
     """The exponential moving average of a model's floating-point parameters and buffers (DiT keeps one too).
 
-    Plans come from the average: at few sampling steps it is smoother and generalises better than the last
-    iterate. The decay warms up as min(decay, (1 + n) / (10 + n)) after n updates, so a short run is not
+    Plans come from the average (the usual practice for diffusion models; its effect was not measured apart
+    from the other changes of the demo's recipe). The decay warms up as min(decay, (1 + n) / (10 + n)) after n updates, so a short run is not
     dominated by its random initialisation. Every rank holds the same average (DDP keeps weights equal).
     """
 
