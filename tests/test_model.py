@@ -188,6 +188,52 @@ def test_cross_mode_cached_sensors_equal_the_full_joint_pass():
     torch.testing.assert_close(full, cached, atol=1e-5, rtol=1e-5)
 
 
+@pytest.mark.parametrize("modalities, padding", [(("camera", "lidar"), True), (("camera", "lidar"), False),
+                                                  (("camera",), True)])
+def test_dropped_scenes_plan_from_status_alone(modalities, padding):
+    cfg = MojitoConfig.preset("tiny", **MICRO, modalities=modalities, padding_mask=padding)
+    model = randomized(cfg)
+    batch = example_batch(cfg, 4, gen(0))
+    other = dict(batch, image=torch.rand(batch["image"].shape, generator=gen(5)))
+    if cfg.use_lidar:
+        other["lidar_points"] = torch.randn(batch["lidar_points"].shape, generator=gen(6))
+    x, t = noisy(4)
+    drop = torch.tensor([True, False, True, False])
+    a = model.denoise(model.encode(batch, drop), x, t)
+    b = model.denoise(model.encode(other, drop), x, t)
+    torch.testing.assert_close(a[drop], b[drop], atol=1e-6, rtol=0)  # sensors cannot reach dropped scenes
+    assert (a[~drop] - b[~drop]).abs().amin(dim=(1, 2)).gt(0).all()  # ... and do reach the others
+    torch.testing.assert_close(a[~drop], model(batch, x, t)[~drop], atol=1e-6, rtol=0)
+    # the status still conditions a dropped scene's plan
+    moved = dict(batch, status=batch["status"] + 1.0)
+    assert (model.denoise(model.encode(moved, drop), x, t)[drop] - a[drop]).abs().max() > 1e-4
+
+
+def test_status_mlp_encoder_conditions_the_plan():
+    base = randomized(MojitoConfig.preset("tiny", **MICRO))
+    model = randomized(base.config.replace(status_mlp=True))
+    d = base.config.width
+    assert model.num_parameters() - base.num_parameters() == d * d + d  # the added Linear(width, width)
+    batch = example_batch(model.config, 2, gen(0))
+    x, t = noisy(2)
+    moved = dict(batch, status=batch["status"] * 1.5)
+    assert (model(moved, x, t) - model(batch, x, t)).abs().max() > 1e-4
+
+
+def test_sensor_dropout_acts_in_training_only():
+    cfg = MojitoConfig.preset("tiny", **MICRO, sensor_dropout=0.5)
+    model = randomized(cfg)
+    batch = example_batch(cfg, 8, gen(0))
+    eval_loss = [model.loss(batch, gen(1))["loss"] for _ in range(2)]
+    assert eval_loss[0] == eval_loss[1] == randomized(cfg.replace(sensor_dropout=0.0)).loss(batch, gen(1))["loss"]
+    model.train()
+    train_loss = model.loss(batch, gen(1))["loss"]
+    model.config = cfg.replace(sensor_dropout=0.0)  # same weights, same draws, no dropout
+    assert model.loss(batch, gen(1))["loss"] != train_loss
+    with pytest.raises(ValueError, match="sensor_dropout"):
+        cfg.replace(sensor_dropout=1.0)
+
+
 def test_camera_only_runs_without_lidar_keys():
     cfg = MojitoConfig.preset("tiny", **MICRO, modalities=("camera",))
     model = randomized(cfg)

@@ -44,6 +44,9 @@ class MojitoConfig:
     # The reference builds a learned waypoint embedding (traj_pos_embed) but never adds it, so the 8 action
     # tokens are told apart only through the zero-initialised joint-attention path: True adds it (the fix).
     waypoint_pos_embed: bool = True
+    # The status encoder: one Linear 8 -> width (the reference), or True for Linear -> SiLU -> Linear as DiT embeds
+    # its time, so that products of speed, acceleration and command can reach the adaLN condition.
+    status_mlp: bool = False
     adaln_zero: bool = True  # zero-initialise adaLN modulation and the final layer as DiT (reference: default init)
     # LiDAR tokeniser (Uni3D mini-PointNet): hidden of the first conv, its output, the second conv / encoder dim
     pointnet_dims: tuple[int, int, int] = (128, 256, 512)
@@ -51,6 +54,10 @@ class MojitoConfig:
     # regularisation
     drop_path: float = 0.1  # image blocks: constant; LiDAR blocks: linear 0 -> drop_path over depth
     action_attn_dropout: float = 0.2  # dropout on the action self-attention weights (reference 0.2)
+    # Sensor dropout: in training, this fraction of scenes plans with every image and LiDAR key masked out of
+    # the joint attention (the action stream then sees only time and status), so the planner must learn the
+    # ego's own dynamics instead of memorising scenes through the sensors. 0 (the authors' recipe) turns it off.
+    sensor_dropout: float = 0.0
     rope_rescale: float = 2.0  # train-time RoPE coordinate rescale in [1/r, r] (DINOv3); 1 turns it off
     layerscale_init: float = 1e-5  # DINOv3 LayerScale init when no weights are loaded
     # diffusion
@@ -85,6 +92,7 @@ class MojitoConfig:
         need(len(self.traj_range) == 3 and all(lo < hi for lo, hi in self.traj_range), "traj_range: 3 (lo, hi)")
         need(0.0 < self.t_min < 1.0 and 0.0 < self.beta_min < self.beta_max, "diffusion schedule out of range")
         need(self.rope_rescale >= 1.0, "rope_rescale must be >= 1")
+        need(0.0 <= self.sensor_dropout < 1.0, f"sensor_dropout must be in [0, 1), got {self.sensor_dropout}")
         object.__setattr__(self, "modalities", tuple(self.modalities))
         object.__setattr__(self, "image_size", tuple(self.image_size))
 

@@ -105,7 +105,8 @@ class Mojito(nn.Module):
         if cfg.waypoint_pos_embed:
             self.traj_pos_embed = nn.Parameter(torch.zeros(1, cfg.num_waypoints, d))
         self.t_embed = TimestepEmbedder(d, cfg.time_scale)
-        self.status_embed = nn.Linear(cfg.status_dim, d)
+        self.status_embed = (nn.Sequential(nn.Linear(cfg.status_dim, d), nn.SiLU(), nn.Linear(d, d)) if cfg.status_mlp
+                             else nn.Linear(cfg.status_dim, d))
         self.layers = nn.ModuleList(MojitoLayer(cfg, i) for i in range(cfg.depth))
         self.final = FinalLayer(d)
         self.initialize_weights()
@@ -203,8 +204,10 @@ class Mojito(nn.Module):
         return ((traj.float() + 1) / 2 * (hi - lo) + lo).to(traj.dtype)
 
     # ---------------------------------------------------------------- network
-    def encode(self, batch: dict[str, Tensor]) -> Context:
-        """Everything before the first joint attention; none of it depends on the noisy trajectory."""
+    def encode(self, batch: dict[str, Tensor], drop_sensors: Tensor | None = None) -> Context:
+        """Everything before the first joint attention; none of it depends on the noisy trajectory.
+        `drop_sensors` (B,) bool masks every sensor key of those scenes out of the joint attention (their
+        sensor streams still run but cannot reach the action tokens: config.sensor_dropout)."""
         cfg = self.config
         image = (batch["image"] - self.pixel_mean) / self.pixel_std
         img = self.patch_embed(image)  # (B, T_img, C)
@@ -216,6 +219,12 @@ class Mojito(nn.Module):
             if pillars is not None:
                 ones = pillars.new_ones
                 key_valid = torch.cat([ones(B, cfg.num_image_tokens), pillars, ones(B, cfg.num_waypoints)], dim=1)
+        if drop_sensors is not None:
+            n_sens = self._num_sensor_tokens()
+            if key_valid is None:
+                key_valid = torch.ones(B, n_sens + cfg.num_waypoints, dtype=torch.bool, device=img.device)
+            key_valid = key_valid.clone()
+            key_valid[:, :n_sens] &= ~drop_sensors[:, None]
         ctx = Context(img, lid, self.status_embed(batch["status"]), key_valid, rope=self._rope())
         ctx.image, ctx.lidar = self.layers[0].sensors(img, lid, ctx.rope, self._lidar_mask(ctx))
         return ctx
@@ -314,7 +323,7 @@ class Mojito(nn.Module):
         """Diffusion training loss of one batch (the reference recipe).
 
         t ~ U(t_min, 1) per scene, x_t = clamp(alpha x0 + sigma eps, -1, 1) on the normalised target, the
-        network predicts x0; the loss compares the (linearly) de-normalised prediction with the target in
+        network predicts x0 (in training mode without the sensors for a `sensor_dropout` fraction of scenes); the loss compares the (linearly) de-normalised prediction with the target in
         metres/radians: L1 (or L2) per element, weight `last_waypoint_weight` on the last waypoint, mean,
         times `loss_scale`. Returns "loss" plus unweighted per-channel L1 for logging ("l1", "l1_x", ...).
         """
@@ -325,7 +334,10 @@ class Mojito(nn.Module):
         eps = _randn(target.shape, generator, dev, target.dtype)
         a, s = self.sde.alpha(t)[:, None, None], self.sde.sigma(t)[:, None, None]
         x_t = (a * self.normalize_traj(target) + s * eps).clamp(-1, 1)
-        pred = self.denormalize_traj(self(batch, x_t, t))
+        drop = None
+        if self.training and self.config.sensor_dropout > 0:
+            drop = _rand((B,), generator, dev, target.dtype) < self.config.sensor_dropout
+        pred = self.denormalize_traj(self.denoise(self.encode(batch, drop), x_t, t))
         err = pred - target  # (B, 8, 3)
         w = torch.ones(self.config.num_waypoints, 1, device=dev, dtype=err.dtype)
         w[-1] = self.config.last_waypoint_weight
