@@ -1,6 +1,5 @@
 #include "scoring/simulation.hpp"
 
-#include <Eigen/Dense>
 #include <algorithm>
 #include <cmath>
 #include <stdexcept>
@@ -50,59 +49,93 @@ constexpr double kMaxSteering = kPi / 3.0;
 constexpr double kAccelTimeConstant = 0.2;
 constexpr double kSteeringTimeConstant = 0.05;
 
-/// numpy cumsum of derivatives * dt, padded with a leading 0, plus the initial value.
-std::vector<double> profile(double initial, const double* deriv, int n) {
-  std::vector<double> out(n + 1);
-  double acc = 0.0;
-  out[0] = initial + 0.0;
-  for (int i = 0; i < n; ++i) {
-    acc += deriv[i] * kDt;
-    out[i + 1] = initial + acc;
-  }
-  return out;
-}
-
 struct Profiles {
   std::vector<double> velocity;   // 40
   std::vector<double> curvature;  // 40
 };
 
-/// Solves the regularised least squares (AᵀA + P) x = Aᵀy of a lower-triangular design whose column j
-/// covers rows i >= j with coefficient f_j·u_i (f_0 = dt, f_j = dt² otherwise), i.e.
-/// (AᵀA)[j][k] = f_j f_k Σ_{i >= max(j,k)} w_i and (Aᵀy)[j] = f_j Σ_{i >= j} z_i. Both fits of
-/// batch_lqr_utils have this structure, so the normal matrix is built in O(n²) instead of O(n³).
-/// The penalty P is diagonal (diag0 at (0, 0), diag elsewhere) plus `last` at (n-1, n-2) and (n-2, n-1).
-/// Only the lower triangle is filled and factorised in place: Eigen's LLT<Lower> reads nothing else, so
-/// this is the same arithmetic as LLT(full matrix).solve without the copies.
-Eigen::VectorXd solve_triangular_design(const std::vector<double>& w, const std::vector<double>& z, double diag0,
-                                        double diag, double last) {
-  const int n = static_cast<int>(w.size());
-  std::vector<double> sw(n + 1, 0.0), sz(n + 1, 0.0);
+constexpr int kMaxFit = 64;  // fits of up to this many unknowns use stack storage
+
+/// Solves the regularised least squares (AᵀWA + P) x = AᵀWz' of both fits of batch_lqr_utils, whose design
+/// is lower-triangular with column j covering rows i >= j with coefficient f_j (f_0 = dt, f_j = dt²
+/// otherwise) times the row weight: A = U L F with L the lower-triangular matrix of ones, F = diag(f) and
+/// U the row weights (w_i = u_i², z_i = u_i z'_i). The penalty P is diagonal (diag0 at (0, 0), diag
+/// elsewhere) plus `last` at (n-1, n-2) and (n-2, n-1).
+///
+/// With y = L F x (so x = F⁻¹ D y, D = L⁻¹ the first-difference matrix) the normal equations
+/// F Lᵀ (W L F x) + P x = F Lᵀ z become, after multiplying by (F Lᵀ)⁻¹, the banded system
+/// (W + Dᵀ Q D) y = z with Q = F⁻¹ P F⁻¹: tridiagonal from the diagonal of Q, bandwidth 2 in the last rows
+/// from `last`. It is solved by a banded Cholesky factorisation in O(n) (instead of the O(n³) dense one of
+/// the normal matrix, whose condition number it also avoids). Returns y in `y` (n values): the fitted
+/// cumulative sums y_i = Σ_{j<=i} f_j x_j, from which both profiles follow as y_i / dt (the official
+/// x_0 + dt·Σ_{j<i} x_{j+1} telescopes to that).
+void solve_cumulative_fit(const double* w, const double* z, int n, double diag0, double diag, double last,
+                          double* y) {
+  std::vector<double> heap;
+  double stack[3 * kMaxFit];
+  double* buf = stack;
+  if (n > kMaxFit) {
+    heap.resize(static_cast<std::size_t>(3) * n);
+    buf = heap.data();
+  }
+  // T's lower band: t0[i] = T(i, i), t1[i] = T(i, i-1), t2[i] = T(i, i-2); factorised in place into L
+  double* t0 = buf;
+  double* t1 = buf + n;
+  double* t2 = buf + 2 * n;
+  const double f0 = kDt, f = kDt * kDt;
+  const double q0 = diag0 / (f0 * f0), q = diag / (f * f);
+  for (int i = 0; i < n; ++i) {
+    const double qi = i == 0 ? q0 : q, qn = i + 1 < n ? q : 0.0;
+    t0[i] = w[i] + (qi + qn);
+    t1[i] = i > 0 ? -qi : 0.0;
+    t2[i] = 0.0;
+  }
+  if (last != 0.0 && n >= 3) {
+    // Q's off-diagonal pair c at (n-1, n-2): c (d_{n-1} d_{n-2}ᵀ + d_{n-2} d_{n-1}ᵀ), d_j = e_j - e_{j-1}
+    const double c = last / (f * f);
+    t0[n - 2] += -2.0 * c;
+    t1[n - 1] += c;
+    t1[n - 2] += c;
+    t2[n - 1] += -c;
+  }
+  for (int i = 0; i < n; ++i) {
+    const double l2 = i >= 2 ? t2[i] / t0[i - 2] : 0.0;
+    const double l1 = i >= 1 ? (t1[i] - (i >= 2 ? l2 * t1[i - 1] : 0.0)) / t0[i - 1] : 0.0;
+    t2[i] = l2;
+    t1[i] = l1;
+    t0[i] = std::sqrt(t0[i] - l2 * l2 - l1 * l1);
+  }
+  // L g = z, then Lᵀ y = g
+  for (int i = 0; i < n; ++i) {
+    double r = z[i];
+    if (i >= 1) r -= t1[i] * y[i - 1];
+    if (i >= 2) r -= t2[i] * y[i - 2];
+    y[i] = r / t0[i];
+  }
   for (int i = n - 1; i >= 0; --i) {
-    sw[i] = sw[i + 1] + w[i];
-    sz[i] = sz[i + 1] + z[i];
+    double r = y[i];
+    if (i + 1 < n) r -= t1[i + 1] * y[i + 1];
+    if (i + 2 < n) r -= t2[i + 2] * y[i + 2];
+    y[i] = r / t0[i];
   }
-  Eigen::MatrixXd N(n, n);
-  Eigen::VectorXd rhs(n);
-  for (int k = 0; k < n; ++k) {
-    const double fk = k == 0 ? kDt : kDt * kDt;
-    rhs(k) = fk * sz[k];
-    for (int j = k; j < n; ++j) {
-      const double fj = j == 0 ? kDt : kDt * kDt;
-      const double pen = j == k ? (j == 0 ? diag0 : diag) : (j == n - 1 && k == n - 2 ? last : 0.0);
-      N(j, k) = pen + fj * fk * sw[j];
-    }
-  }
-  Eigen::LLT<Eigen::Ref<Eigen::MatrixXd>> llt(N);
-  llt.solveInPlace(rhs);
-  return rhs;
 }
 
 /// Velocity and curvature profiles of the reference poses (batch_lqr_utils, §3.3 incl. the banded-matrix bug).
 Profiles fit_profiles(const Trajectory& ref) {
   const int M = static_cast<int>(ref.size()) - 1;  // displacements (40)
+  Profiles out;
+  out.velocity.resize(M);
+  out.curvature.resize(M);
+  std::vector<double> heap;
+  double stack[2 * kMaxFit];
+  double* buf = stack;
+  if (M > kMaxFit) {
+    heap.resize(static_cast<std::size_t>(2) * M);
+    buf = heap.data();
+  }
+  double* w = buf;
+  double* z = buf + M;
   // --- velocity / acceleration fit: unknowns v0, a_0 .. a_{M-2}; rows (cos h_i, sin h_i)·(...)
-  std::vector<double> w(M), z(M);
   for (int i = 0; i < M; ++i) {
     const double c = std::cos(ref[i][HEADING]), s = std::sin(ref[i][HEADING]);
     w[i] = c * c + s * s;
@@ -111,20 +144,20 @@ Profiles fit_profiles(const Trajectory& ref) {
   // jerk penalty λ·RᵀR with R = [0 | banded(M-2)] as the official code builds it: the overwrite leaves -1 on
   // the diagonal (columns 1 .. M-2) and a single +1 at (M-3, M-1), so RᵀR = diag(0, 1, …, 1) plus ∓1 at
   // the last 2 x 2 block.
-  const Eigen::VectorXd x = solve_triangular_design(w, z, 0.0, kJerkPenalty, -kJerkPenalty);
-  Profiles out;
-  out.velocity = profile(x(0), x.data() + 1, M - 1);
+  double* y = out.velocity.data();
+  solve_cumulative_fit(w, z, M, 0.0, kJerkPenalty, -kJerkPenalty, y);
+  for (int i = 0; i < M; ++i) y[i] /= kDt;  // v_i = v0 + dt·Σ_{j<i} a_j
 
   // --- curvature / curvature-rate fit: rows v_i·(dt, dt², …)
-  std::vector<double> w2(M), z2(M);
   for (int i = 0; i < M; ++i) {
     const double v = out.velocity[i];
-    w2[i] = v * v;
-    z2[i] = v * normalize_angle(ref[i + 1][HEADING] - ref[i][HEADING]);
+    w[i] = v * v;
+    z[i] = v * normalize_angle(ref[i + 1][HEADING] - ref[i][HEADING]);
   }
   // curvature-rate penalty λ·I with the first entry replaced (no off-diagonal term)
-  const Eigen::VectorXd k = solve_triangular_design(w2, z2, kInitialCurvaturePenalty, kCurvatureRatePenalty, 0.0);
-  out.curvature = profile(k(0), k.data() + 1, M - 1);
+  double* k = out.curvature.data();
+  solve_cumulative_fit(w, z, M, kInitialCurvaturePenalty, kCurvatureRatePenalty, 0.0, k);
+  for (int i = 0; i < M; ++i) k[i] /= kDt;  // κ_i = κ0 + dt·Σ_{j<i} r_j
   return out;
 }
 
