@@ -9,9 +9,6 @@
 namespace mojito::scoring {
 namespace {
 
-// margin (m) of the single-proposal map grid around the initial, PDM-Closed and human footprints
-constexpr double kReachMargin = 10.0;
-
 constexpr double kPi = 3.14159265358979311600;
 
 // PDMScorerConfig (v1.1 default_scoring_parameters.yaml, v2.2 pdm_scorer.yaml)
@@ -279,9 +276,7 @@ PreparedScene::PreparedScene(Scene scene, Version version, int index_cells, Inde
     reference_knots(sc.ego, sc.t0_us, sc.human_poses, sc.human_interval, knots, knot_us);
     human_sim_ = simulate(interpolate_states(knots, knot_us, query), sc.ego);
   }
-  AABB indexed;  // empty: whole map
-  if (region == IndexRegion::kReach) indexed = reach_region();
-  build_index(std::clamp(index_cells, 1, 1024), indexed);
+  build_index(region == IndexRegion::kMap ? std::clamp(index_cells, 1, 1024) : 0);
 
   // v2 history for HC: arange(start, end, 0.1 s) without its last element (t-0.1 s missing, pitfall 7)
   if (version_ == Version::V2 && sc.past_states.size() >= 2) {
@@ -298,20 +293,7 @@ PreparedScene::PreparedScene(Scene scene, Version version, int index_cells, Inde
   if (has_human_) human_metrics_ = evaluate(human_sim_, false, kMultipliers | kTtc | kLaneKeeping);
 }
 
-AABB PreparedScene::reach_region() const {
-  // The initial, PDM-Closed and human footprints with a margin: where proposals that resemble them query
-  // the map. A proposal leaving this box costs full scans for its outside queries, never another answer.
-  const double m = kReachMargin;
-  AABB box;
-  for (const Vec2& c : ego_coords(scene_.ego)) box.expand(c);
-  for (const Trajectory* t : {&pdm_sim_, &human_sim_})
-    for (const State& s : *t)
-      for (const Vec2& c : ego_coords(s)) box.expand(c);
-  box.min_x -= m, box.min_y -= m, box.max_x += m, box.max_y += m;
-  return box;
-}
-
-void PreparedScene::build_index(int index_cells, const AABB& region) {
+void PreparedScene::build_index(int index_cells) {
   const Scene& sc = scene_;
   const std::size_t np = sc.map.size();
   std::vector<PolygonView> views(np);
@@ -324,18 +306,14 @@ void PreparedScene::build_index(int index_cells, const AABB& region) {
   }
   red_views_.resize(sc.red_lights.size());
   for (std::size_t p = 0; p < red_views_.size(); ++p) red_views_[p] = sc.red_lights.view(p);
-  // Classified uniform grid over the region (the whole map unless given): for every polygon, the cells its
+  // Classified uniform grid over the whole map (none if index_cells = 0): for every polygon, the cells its
   // boundary may touch (edge boxes, padded) need the exact test; every other cell of its box is wholly
   // inside or wholly outside (a closed cell that no edge touches cannot contain boundary points), decided
   // once with the exact test at the cell centre. Most point queries then answer without visiting an edge.
   // Points outside the grid take the exact test against every polygon.
   map_index_.resize(np);
-  AABB g = all;
-  if (region.min_x <= region.max_x) {
-    g.min_x = std::max(g.min_x, region.min_x), g.max_x = std::min(g.max_x, region.max_x);
-    g.min_y = std::max(g.min_y, region.min_y), g.max_y = std::min(g.max_y, region.max_y);
-  }
-  if (np == 0 || !(g.min_x <= g.max_x && g.min_y <= g.max_y)) {  // nothing to grid: full scans
+  const AABB& g = all;
+  if (np == 0 || index_cells <= 0) {  // no grid: evaluate() walks the polygons' edges
     for (std::size_t p = 0; p < np; ++p) map_index_[p] = IndexedPolygon::unbanded(views[p]);
     return;
   }
@@ -443,19 +421,18 @@ bool PreparedScene::in_intersection(const Vec2& p) const {
   return false;
 }
 
-ProposalMetrics PreparedScene::evaluate(const Trajectory& states, bool history, unsigned needs) const {
-  const Scene& sc = scene_;
-  const int n = static_cast<int>(states.size());
-  ProposalMetrics m;
-  std::vector<std::array<Vec2, 5>> coords(n);
-  std::vector<AABB> ego_box(n);
-  for (int k = 0; k < n; ++k) {
-    coords[k] = ego_coords(states[k]);
-    ego_box[k] = box_of(coords[k].data(), 4);
+/// Per state of a proposal: the ego-area flags of §5.1 from its corners and centre.
+struct PreparedScene::EgoAreas {
+  std::vector<std::uint8_t> multiple, nondrivable, oncoming, centre_in_inter;
+  void reset(std::size_t n) {
+    multiple.assign(n, 0), nondrivable.assign(n, 0), oncoming.assign(n, 0), centre_in_inter.assign(n, 0);
   }
+};
 
-  // --- ego areas (§5.1)
-  std::vector<std::uint8_t> multiple(n, 0), nondrivable(n, 0), oncoming(n, 0), centre_in_inter(n, 0);
+void PreparedScene::areas_by_grid(const std::vector<std::array<Vec2, 5>>& coords, EgoAreas& out) const {
+  const Scene& sc = scene_;
+  const int n = static_cast<int>(coords.size());
+  out.reset(coords.size());
   std::vector<int> hits, lanes;
   for (int k = 0; k < n; ++k) {
     lanes.clear();
@@ -480,17 +457,136 @@ ProposalMetrics PreparedScene::evaluate(const Trajectory& states, bool history, 
       if (j - i == 4) single_lane = true;
       i = j;
     }
-    multiple[k] = distinct > 1 && !single_lane;
-    nondrivable[k] = !(corner_drivable[0] && corner_drivable[1] && corner_drivable[2] && corner_drivable[3]);
+    out.multiple[k] = distinct > 1 && !single_lane;
+    out.nondrivable[k] = !(corner_drivable[0] && corner_drivable[1] && corner_drivable[2] && corner_drivable[3]);
     point_hits(coords[k][4], hits);
     bool on_route = false, inter = false;
     for (int p : hits) {
       on_route = on_route || sc.map_on_route[p];
       inter = inter || sc.map_layer[p] == layer::INTERSECTION;  // = in_intersection(centre)
     }
-    oncoming[k] = !on_route;
-    centre_in_inter[k] = inter;
+    out.oncoming[k] = !on_route;
+    out.centre_in_inter[k] = inter;
   }
+}
+
+/// The same flags without an index: each map polygon that some rule reads is visited once, its edges walked
+/// once for all the query points in its box. A point's strict containment is decided from edge_crossing over
+/// the edges whose closed y-range holds the point (every other edge gives 0 for it: the same ring crossing
+/// count and boundary test as PolygonView::locate), so the answers equal point_hits'.
+void PreparedScene::areas_by_polygon(const std::vector<std::array<Vec2, 5>>& coords, EgoAreas& out) const {
+  const Scene& sc = scene_;
+  const int n = static_cast<int>(coords.size());
+  const int q = 5 * n;  // point id 5k + c: corner c < 4 or centre (c = 4) of state k
+  out.reset(coords.size());
+  std::vector<std::pair<double, int>> order(static_cast<std::size_t>(q));  // (y, point id), sorted
+  for (int k = 0; k < n; ++k)
+    for (int c = 0; c < 5; ++c) order[5 * k + c] = {coords[k][c].y, 5 * k + c};
+  std::sort(order.begin(), order.end());
+  std::vector<std::uint8_t> corner_drivable(static_cast<std::size_t>(q), 0), on_route(n, 0), distinct(n, 0), all4(n, 0);
+  std::vector<std::uint8_t> lane_corners(n, 0);
+  std::vector<int> cand;        // candidate point ids of one polygon, by y
+  std::vector<Vec2> pts;        // their coordinates
+  std::vector<std::uint8_t> state;  // bit 0: ring parity, bit 1: on a boundary, bit 2: inside exterior, bit 3: in a hole
+  cand.reserve(static_cast<std::size_t>(q)), pts.reserve(static_cast<std::size_t>(q)), state.reserve(static_cast<std::size_t>(q));
+  const auto y_less = [](const std::pair<double, int>& e, double y) { return e.first < y; };
+  const auto less_y = [](double y, const std::pair<double, int>& e) { return y < e.first; };
+  const auto pt_less_y = [](const Vec2& v, double y) { return v.y < y; };
+  for (std::size_t p = 0; p < map_index_.size(); ++p) {
+    const int l = sc.map_layer[p];
+    const bool lane = l == layer::LANE || l == layer::LANE_CONNECTOR;
+    const bool drivable = l == layer::ROADBLOCK || l == layer::INTERSECTION || l == layer::DRIVABLE_AREA || l == layer::CARPARK_AREA;
+    const bool for_corners = lane || drivable;
+    const bool for_centre = sc.map_on_route[p] || l == layer::INTERSECTION;
+    if (!for_corners && !for_centre) continue;
+    const PolygonView& v = map_index_[p].view();
+    const AABB& box = v.box;
+    // the points in the closed box, in y order
+    cand.clear(), pts.clear();
+    const auto lo = std::lower_bound(order.begin(), order.end(), box.min_y, y_less);
+    const auto hi = std::upper_bound(lo, order.end(), box.max_y, less_y);
+    double min_x = std::numeric_limits<double>::infinity();
+    for (auto it = lo; it != hi; ++it) {
+      const int id = it->second;
+      if (!((id % 5 == 4) ? for_centre : for_corners)) continue;
+      const Vec2& pt = coords[id / 5][id % 5];
+      if (!(pt.x >= box.min_x && pt.x <= box.max_x)) continue;
+      cand.push_back(id), pts.push_back(pt);
+      min_x = std::min(min_x, pt.x);
+    }
+    if (cand.empty()) continue;
+    const std::size_t m = cand.size();
+    const double min_y = pts.front().y, max_y = pts.back().y;
+    state.assign(m, 0);
+    for (std::int64_t r = v.first_ring; r < v.end_ring; ++r) {
+      const Vec2* ring = v.ring(r);
+      const std::size_t nr = v.ring_size(r);
+      for (std::size_t i = 0; i < nr; ++i) {
+        const Vec2& a = ring[i];
+        const Vec2& b = ring[i + 1 == nr ? 0 : i + 1];
+        const double ylo = std::min(a.y, b.y), yhi = std::max(a.y, b.y);
+        if (yhi < min_y || ylo > max_y || std::max(a.x, b.x) < min_x) continue;  // 0 for every point
+        std::size_t j = static_cast<std::size_t>(std::lower_bound(pts.begin(), pts.end(), ylo, pt_less_y) - pts.begin());
+        for (; j < m && pts[j].y <= yhi; ++j) {
+          const int c = edge_crossing(a, b, pts[j]);
+          if (c < 0) state[j] |= 2;
+          else state[j] ^= static_cast<std::uint8_t>(c);
+        }
+      }
+      // fold the ring's parity: the exterior's makes a point inside, a hole's outside
+      const std::uint8_t bit = r == v.first_ring ? 4 : 8;
+      for (std::uint8_t& st : state) {
+        if (st & 1) st = static_cast<std::uint8_t>((st & ~1) | bit);
+      }
+    }
+    bool lane_hit = false;
+    for (std::size_t j = 0; j < m; ++j) {
+      if ((state[j] & 0xE) != 4) continue;  // strictly inside: inside the exterior, on no boundary, in no hole
+      const int id = cand[j], k = id / 5, c = id % 5;
+      if (c == 4) {
+        on_route[k] |= sc.map_on_route[p];
+        if (l == layer::INTERSECTION) out.centre_in_inter[k] = 1;
+      } else {
+        if (drivable) corner_drivable[id] = 1;
+        if (lane) ++lane_corners[k], lane_hit = true;
+      }
+    }
+    if (lane_hit) {
+      for (int k = 0; k < n; ++k) {
+        if (lane_corners[k] == 0) continue;
+        distinct[k] = static_cast<std::uint8_t>(std::min(distinct[k] + 1, 2));
+        if (lane_corners[k] == 4) all4[k] = 1;
+        lane_corners[k] = 0;
+      }
+    }
+  }
+  for (int k = 0; k < n; ++k) {
+    out.multiple[k] = distinct[k] > 1 && !all4[k];
+    const std::uint8_t* d = corner_drivable.data() + 5 * k;
+    out.nondrivable[k] = !(d[0] && d[1] && d[2] && d[3]);
+    out.oncoming[k] = !on_route[k];
+  }
+}
+
+ProposalMetrics PreparedScene::evaluate(const Trajectory& states, bool history, unsigned needs) const {
+  const Scene& sc = scene_;
+  const int n = static_cast<int>(states.size());
+  ProposalMetrics m;
+  std::vector<std::array<Vec2, 5>> coords(n);
+  std::vector<AABB> ego_box(n);
+  for (int k = 0; k < n; ++k) {
+    coords[k] = ego_coords(states[k]);
+    ego_box[k] = box_of(coords[k].data(), 4);
+  }
+
+  // --- ego areas (§5.1)
+  EgoAreas areas;
+  if (grid_nx_ > 0) areas_by_grid(coords, areas);
+  else areas_by_polygon(coords, areas);
+  const std::vector<std::uint8_t>& multiple = areas.multiple;
+  const std::vector<std::uint8_t>& nondrivable = areas.nondrivable;
+  const std::vector<std::uint8_t>& oncoming = areas.oncoming;
+  const std::vector<std::uint8_t>& centre_in_inter = areas.centre_in_inter;
 
   // --- NC (§5.2)
   {

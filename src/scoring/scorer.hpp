@@ -116,16 +116,17 @@ std::shared_ptr<const ComfortKernels> comfort_kernels(int n, Version version);
 
 class PreparedScene {
  public:
-  /// Which part of the map the classified grid covers (queries elsewhere take the exact test against every
-  /// polygon, so both give the same answers; only the cost differs).
+  /// How map point queries (the ego corners and centre against the drivable-map polygons) are answered;
+  /// both give the same answers, only the cost differs.
   enum class IndexRegion {
-    kMap,    // the whole map: for many proposals
-    kReach,  // the initial, PDM-Closed and human footprints plus a margin (where proposals like them
-             // query): far cheaper to build, for one or a few proposals
+    kMap,    // a classified grid over the whole map (and banded polygon edges), built once: for many
+             // proposals
+    kReach,  // no index: each evaluation walks the edges of every polygon once for all its points in the
+             // polygon's box (points sorted by y): far cheaper to set up, for one or a few proposals
   };
 
-  /// index_cells: cells along the longer side of the indexed region (finer grids answer more point queries
-  /// without an edge test but take longer to build).
+  /// index_cells: cells along the longer side of the kMap grid (finer grids answer more point queries
+  /// without an edge test but take longer to build); unused for kReach.
   PreparedScene(Scene scene, Version version, int index_cells = 64, IndexRegion region = IndexRegion::kMap);
 
   /// Scores one trajectory (T poses (x, y, heading), interval dt seconds, ego rear-axle frame).
@@ -146,9 +147,11 @@ class PreparedScene {
   ProposalMetrics evaluate(const Trajectory& states, bool history, unsigned needs = kAll) const;
 
  private:
-  void build_index(int cells, const AABB& region);
-  AABB reach_region() const;
+  void build_index(int cells);
   void point_hits(const Vec2& p, std::vector<int>& hits) const;
+  struct EgoAreas;
+  void areas_by_grid(const std::vector<std::array<Vec2, 5>>& coords, EgoAreas& out) const;
+  void areas_by_polygon(const std::vector<std::array<Vec2, 5>>& coords, EgoAreas& out) const;
   bool in_intersection(const Vec2& p) const;
 
   Scene scene_;
@@ -156,10 +159,10 @@ class PreparedScene {
   std::vector<std::uint8_t> track_removed_;  // v2 log replay: tracks overlapping the ego at t0
   std::vector<Vec2> box_centroid_;
   std::vector<AABB> box_aabb_;
-  std::vector<IndexedPolygon> map_index_;  // banded where the polygon meets the grid, else unbanded
+  std::vector<IndexedPolygon> map_index_;  // kMap: banded; kReach: unbanded (views only)
   std::vector<PolygonView> red_views_;
   std::vector<int> intersection_polys_;
-  // uniform grid over the map polygons' boxes
+  // kMap: uniform grid over the map polygons' boxes (grid_nx_ = 0: none)
   double grid_x0_ = 0, grid_y0_ = 0, grid_cell_ = 1;
   int grid_nx_ = 0, grid_ny_ = 0;
   std::vector<std::int64_t> grid_start_;
