@@ -54,8 +54,15 @@ std::array<Vec2, 5> ego_coords(const State& s) {
 }
 
 AABB box_of(const Vec2* v, std::size_t n) {
+  // the same min / max as AABB::expand, in locals (the compiler cannot keep a struct's members in registers
+  // across the loop's loads)
   AABB b;
-  for (std::size_t i = 0; i < n; ++i) b.expand(v[i]);
+  double x0 = b.min_x, y0 = b.min_y, x1 = b.max_x, y1 = b.max_y;
+  for (std::size_t i = 0; i < n; ++i) {
+    x0 = std::min(x0, v[i].x), y0 = std::min(y0, v[i].y);
+    x1 = std::max(x1, v[i].x), y1 = std::max(y1, v[i].y);
+  }
+  b.min_x = x0, b.min_y = y0, b.max_x = x1, b.max_y = y1;
   return b;
 }
 
@@ -491,7 +498,7 @@ void PreparedScene::areas_by_polygon(const std::vector<std::array<Vec2, 5>>& coo
   cand.reserve(static_cast<std::size_t>(q)), pts.reserve(static_cast<std::size_t>(q)), state.reserve(static_cast<std::size_t>(q));
   const auto y_less = [](const std::pair<double, int>& e, double y) { return e.first < y; };
   const auto less_y = [](double y, const std::pair<double, int>& e) { return y < e.first; };
-  const auto pt_less_y = [](const Vec2& v, double y) { return v.y < y; };
+  std::vector<std::size_t> bucket_start;  // first point of each y bucket (or of a later one)
   for (std::size_t p = 0; p < map_index_.size(); ++p) {
     const int l = sc.map_layer[p];
     const bool lane = l == layer::LANE || l == layer::LANE_CONNECTOR;
@@ -518,6 +525,15 @@ void PreparedScene::areas_by_polygon(const std::vector<std::array<Vec2, 5>>& coo
     const std::size_t m = cand.size();
     const double min_y = pts.front().y, max_y = pts.back().y;
     state.assign(m, 0);
+    // y buckets of the points, so that an edge finds its first point (y >= its low end) in O(1)
+    const int nb = static_cast<int>(std::min<std::size_t>(m, 64));
+    const double inv_h = max_y > min_y ? nb / (max_y - min_y) : 0.0;
+    const auto bucket_of = [&](double y) {  // y >= min_y
+      return std::min(static_cast<int>((y - min_y) * inv_h), nb - 1);
+    };
+    bucket_start.assign(static_cast<std::size_t>(nb) + 1, m);
+    for (std::size_t j = m; j-- > 0;) bucket_start[bucket_of(pts[j].y)] = j;
+    for (int b = nb - 1; b >= 0; --b) bucket_start[b] = std::min(bucket_start[b], bucket_start[b + 1]);
     for (std::int64_t r = v.first_ring; r < v.end_ring; ++r) {
       const Vec2* ring = v.ring(r);
       const std::size_t nr = v.ring_size(r);
@@ -526,7 +542,8 @@ void PreparedScene::areas_by_polygon(const std::vector<std::array<Vec2, 5>>& coo
         const Vec2& b = ring[i + 1 == nr ? 0 : i + 1];
         const double ylo = std::min(a.y, b.y), yhi = std::max(a.y, b.y);
         if (yhi < min_y || ylo > max_y || std::max(a.x, b.x) < min_x) continue;  // 0 for every point
-        std::size_t j = static_cast<std::size_t>(std::lower_bound(pts.begin(), pts.end(), ylo, pt_less_y) - pts.begin());
+        std::size_t j = ylo <= min_y ? 0 : bucket_start[bucket_of(ylo)];
+        while (j < m && pts[j].y < ylo) ++j;
         for (; j < m && pts[j].y <= yhi; ++j) {
           const int c = edge_crossing(a, b, pts[j]);
           if (c < 0) state[j] |= 2;
