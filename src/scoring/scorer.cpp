@@ -486,40 +486,38 @@ void PreparedScene::areas_by_polygon(const std::vector<std::array<Vec2, 5>>& coo
   const int n = static_cast<int>(coords.size());
   const int q = 5 * n;  // point id 5k + c: corner c < 4 or centre (c = 4) of state k
   out.reset(coords.size());
-  std::vector<std::pair<double, int>> order(static_cast<std::size_t>(q));  // (y, point id), sorted
+  struct Point {
+    double y, x;
+    int id;
+    unsigned kind;  // 1 corner, 2 centre
+  };
+  std::vector<Point> order(static_cast<std::size_t>(q));  // by y (then id)
   for (int k = 0; k < n; ++k)
-    for (int c = 0; c < 5; ++c) order[5 * k + c] = {coords[k][c].y, 5 * k + c};
-  std::sort(order.begin(), order.end());
+    for (int c = 0; c < 5; ++c) order[5 * k + c] = {coords[k][c].y, coords[k][c].x, 5 * k + c, c == 4 ? 2u : 1u};
+  std::sort(order.begin(), order.end(), [](const Point& a, const Point& b) { return a.y < b.y || (a.y == b.y && a.id < b.id); });
   std::vector<std::uint8_t> corner_drivable(static_cast<std::size_t>(q), 0), on_route(n, 0), distinct(n, 0), all4(n, 0);
   std::vector<std::uint8_t> lane_corners(n, 0);
   std::vector<int> cand;        // candidate point ids of one polygon, by y
   std::vector<Vec2> pts;        // their coordinates
   std::vector<std::uint8_t> state;  // bit 0: ring parity, bit 1: on a boundary, bit 2: inside exterior, bit 3: in a hole
   cand.reserve(static_cast<std::size_t>(q)), pts.reserve(static_cast<std::size_t>(q)), state.reserve(static_cast<std::size_t>(q));
-  const auto y_less = [](const std::pair<double, int>& e, double y) { return e.first < y; };
-  const auto less_y = [](double y, const std::pair<double, int>& e) { return y < e.first; };
+  const auto y_less = [](const Point& e, double y) { return e.y < y; };
   std::vector<std::size_t> bucket_start;  // first point of each y bucket (or of a later one)
   for (std::size_t p = 0; p < map_index_.size(); ++p) {
     const int l = sc.map_layer[p];
     const bool lane = l == layer::LANE || l == layer::LANE_CONNECTOR;
     const bool drivable = l == layer::ROADBLOCK || l == layer::INTERSECTION || l == layer::DRIVABLE_AREA || l == layer::CARPARK_AREA;
-    const bool for_corners = lane || drivable;
-    const bool for_centre = sc.map_on_route[p] || l == layer::INTERSECTION;
-    if (!for_corners && !for_centre) continue;
+    const unsigned wanted = ((lane || drivable) ? 1u : 0u) | ((sc.map_on_route[p] || l == layer::INTERSECTION) ? 2u : 0u);
+    if (wanted == 0) continue;
     const PolygonView& v = map_index_[p].view();
     const AABB& box = v.box;
     // the points in the closed box, in y order
     cand.clear(), pts.clear();
-    const auto lo = std::lower_bound(order.begin(), order.end(), box.min_y, y_less);
-    const auto hi = std::upper_bound(lo, order.end(), box.max_y, less_y);
     double min_x = std::numeric_limits<double>::infinity();
-    for (auto it = lo; it != hi; ++it) {
-      const int id = it->second;
-      if (!((id % 5 == 4) ? for_centre : for_corners)) continue;
-      const Vec2& pt = coords[id / 5][id % 5];
-      if (!(pt.x >= box.min_x && pt.x <= box.max_x)) continue;
-      cand.push_back(id), pts.push_back(pt);
-      min_x = std::min(min_x, pt.x);
+    for (auto it = std::lower_bound(order.begin(), order.end(), box.min_y, y_less); it != order.end() && it->y <= box.max_y; ++it) {
+      if (!(it->kind & wanted) || !(it->x >= box.min_x && it->x <= box.max_x)) continue;
+      cand.push_back(it->id), pts.push_back({it->x, it->y});
+      min_x = std::min(min_x, it->x);
     }
     if (cand.empty()) continue;
     const std::size_t m = cand.size();
