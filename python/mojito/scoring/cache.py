@@ -113,6 +113,26 @@ def _posix_path(*parts: str) -> str:
     return "/".join(parts)
 
 
+class _LazyArray:
+    """A numpy array pickled by value (numpy's `_frombuffer(buffer, dtype, shape, order)`), built only when
+    read through `np.asarray`. A cache holds hundreds of 2-float `StateVector2D._array`s that the conversion
+    never reads (it takes `_x` / `_y`); building each as an ndarray was about a fifth of a v2 file's
+    unpickling time."""
+
+    __slots__ = ("_args",)
+    _build: Any = None  # numpy's _frombuffer, set with the unpickler's table
+
+    def __init__(self, *args: Any) -> None:
+        self._args = args
+
+    def __array__(self, dtype: Any = None, copy: Any = None) -> np.ndarray:
+        a = _LazyArray._build(*self._args)
+        return a if dtype is None else a.astype(dtype, copy=False)
+
+    def __reduce__(self):  # never re-pickled
+        raise TypeError("cache records cannot be pickled")
+
+
 def _numpy_globals() -> dict[tuple[str, str], Any]:
     try:  # numpy >= 2 (numpy.core is a deprecated alias there)
         from numpy._core import multiarray, numeric
@@ -123,7 +143,8 @@ def _numpy_globals() -> dict[tuple[str, str], Any]:
     for core in ("numpy.core", "numpy._core"):
         table[(f"{core}.multiarray", "scalar")] = multiarray.scalar
         table[(f"{core}.multiarray", "_reconstruct")] = multiarray._reconstruct
-        table[(f"{core}.numeric", "_frombuffer")] = numeric._frombuffer
+        table[(f"{core}.numeric", "_frombuffer")] = _LazyArray
+    _LazyArray._build = numeric._frombuffer
     table[("numpy", "dtype")] = np.dtype
     table[("numpy", "ndarray")] = np.ndarray
     return table
