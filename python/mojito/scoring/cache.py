@@ -173,10 +173,20 @@ def _init_unpickler() -> None:
 
 
 def _unpickle(raw: bytes) -> Any:
+    import gc
     import io
 
     _init_unpickler()
-    return _CacheUnpickler(io.BytesIO(raw)).load()
+    # a cache is some 10^4 small objects that all stay alive: the cyclic collector's passes over them while
+    # they are created (about 5 % of a v2 file's load in instructions) find nothing, so it pauses meanwhile
+    # (re-enabled only if it was on: nested or concurrent loads leave it as they found it)
+    was_enabled = gc.isenabled()
+    gc.disable()
+    try:
+        return _CacheUnpickler(io.BytesIO(raw)).load()
+    finally:
+        if was_enabled:
+            gc.enable()
 
 
 # --------------------------------------------------------------------------------------------------------
