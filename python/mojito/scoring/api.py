@@ -30,10 +30,10 @@ V2_COLUMNS = (
 )  # fmt: skip
 EC_COLUMNS = ("two_frame_extended_comfort", "epdms")
 
-# cells along the longer side of the classified map grid. Few proposals: a grid over only the region the
-# ego can plausibly reach (cheap to build; queries outside it take the exact full scan, same answers);
-# batches: the whole map, dense (more cells answered without an edge test)
-INDEX_CELLS_SINGLE = 32
+# Few proposals: no map index (each evaluation walks the map polygons' edges once for all its points; cheap
+# to set up); batches: a classified grid over the whole map with this many cells along its longer side
+# (more cells answer more point queries without an edge test). Same answers either way.
+INDEX_CELLS_SINGLE = 32  # unused by the C++ core since the single-proposal grid was dropped (kept for callers)
 INDEX_CELLS_DENSE = 192
 # stand-ins for absent optional fields (read only)
 _NO_PAST, _NO_PAST_TIMES, _NO_HUMAN = np.zeros((0, 11)), np.zeros(0, np.int64), np.zeros((0, 3))
@@ -54,7 +54,7 @@ def prepare(scene: ScoringScene, version: str | None = None, *, dense_index: boo
     """The C++ scene (spatial index, simulated PDM-Closed and human), cached on the scene object.
 
     dense_index: a fine grid over the whole map, slower to build but faster per proposal (used for batches);
-    otherwise a grid over the region the ego can reach (same answers everywhere).
+    otherwise no map index: each evaluation walks the polygons' edges once (same answers everywhere).
     A `ScoringScene` is treated as immutable once scored; call `scene.__dict__.pop('_prepared', None)` after
     editing one in place."""
     v = _version(scene, version)
