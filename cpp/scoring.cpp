@@ -168,7 +168,7 @@ std::shared_ptr<sc::PreparedScene> make_prepared(
     const Arr<double>& centerline, const Arr<double>& red_xy, const Arr<std::int64_t>& red_rings,
     const Arr<std::int64_t>& red_polys, const Arr<std::int32_t>& red_light_step, const Arr<double>& human_poses,
     double human_interval, const Arr<double>& past_states, const Arr<std::int64_t>& past_times, int index_cells,
-    bool local_index) {
+    bool map_index) {
   if (version != 1 && version != 2) throw py::value_error("version must be 1 or 2");
   if (index_cells < 1 || index_cells > 1024) throw py::value_error("index_cells must be in [1, 1024]");
   sc::Scene s;
@@ -234,7 +234,7 @@ std::shared_ptr<sc::PreparedScene> make_prepared(
   if (s.past_times_us.size() != s.past_states.size()) throw py::value_error("past_states / past_times_us differ in length");
   const sc::Version v = s.version;
   py::gil_scoped_release release;
-  const auto region = local_index ? sc::PreparedScene::IndexRegion::kReach : sc::PreparedScene::IndexRegion::kMap;
+  const auto region = map_index ? sc::PreparedScene::IndexRegion::kMap : sc::PreparedScene::IndexRegion::kNone;
   return std::make_shared<sc::PreparedScene>(std::move(s), v, index_cells, region);
 }
 
@@ -258,7 +258,7 @@ void scoring(py::module_& m) {
            py::arg("map_layer"), py::arg("map_ids"), py::arg("route_lane_ids"), py::arg("centerline"),
            py::arg("red_xy"), py::arg("red_ring_start"), py::arg("red_poly_ring_start"), py::arg("red_light_step"),
            py::arg("human_poses"), py::arg("human_interval"), py::arg("past_states"), py::arg("past_times_us"),
-           py::arg("index_cells") = 64, py::arg("local_index") = false)
+           py::arg("index_cells") = 64, py::arg("map_index") = true)
       .def(
           "score",
           [](const sc::PreparedScene& self, const Arr<double>& poses, double dt) {

@@ -183,7 +183,7 @@ def test_many_proposals_equal_single_calls_whatever_the_threads(vectors: Path, c
 
 
 @pytest.mark.parametrize("case_id, version", [("vis_020", "v2"), ("vis_005", "v1"), ("vis_033_now", "v2")])
-def test_local_index_equals_map_index_even_far_outside(vectors: Path, cases: dict, case_id: str, version: str) -> None:
+def test_no_index_equals_map_index_even_far_outside(vectors: Path, cases: dict, case_id: str, version: str) -> None:
     """One proposal gets no map index (one edge walk per polygon for all its points), a batch of >= 64 a grid
     over the whole map: the same answers, also for fast, far-off and backwards proposals."""
     case = cases[case_id]

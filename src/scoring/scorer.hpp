@@ -121,12 +121,12 @@ class PreparedScene {
   enum class IndexRegion {
     kMap,    // a classified grid over the whole map (and banded polygon edges), built once: for many
              // proposals
-    kReach,  // no index: each evaluation walks the edges of every polygon once for all its points in the
+    kNone,  // no index: each evaluation walks the edges of every polygon once for all its points in the
              // polygon's box (points sorted by y): far cheaper to set up, for one or a few proposals
   };
 
   /// index_cells: cells along the longer side of the kMap grid (finer grids answer more point queries
-  /// without an edge test but take longer to build); unused for kReach.
+  /// without an edge test but take longer to build); unused for kNone.
   PreparedScene(Scene scene, Version version, int index_cells = 64, IndexRegion region = IndexRegion::kMap);
 
   /// Scores one trajectory (T poses (x, y, heading), interval dt seconds, ego rear-axle frame).
@@ -159,7 +159,7 @@ class PreparedScene {
   std::vector<std::uint8_t> track_removed_;  // v2 log replay: tracks overlapping the ego at t0
   std::vector<Vec2> box_centroid_;
   std::vector<AABB> box_aabb_;
-  std::vector<IndexedPolygon> map_index_;  // kMap: banded; kReach: unbanded (views only)
+  std::vector<IndexedPolygon> map_index_;  // kMap: banded; kNone: unbanded (views only)
   std::vector<PolygonView> red_views_;
   std::vector<int> intersection_polys_;
   // kMap: uniform grid over the map polygons' boxes (grid_nx_ = 0: none)

@@ -33,7 +33,6 @@ EC_COLUMNS = ("two_frame_extended_comfort", "epdms")
 # Few proposals: no map index (each evaluation walks the map polygons' edges once for all its points; cheap
 # to set up); batches: a classified grid over the whole map with this many cells along its longer side
 # (more cells answer more point queries without an edge test). Same answers either way.
-INDEX_CELLS_SINGLE = 32  # unused by the C++ core since the single-proposal grid was dropped (kept for callers)
 INDEX_CELLS_DENSE = 192
 # stand-ins for absent optional fields (read only)
 _NO_PAST, _NO_PAST_TIMES, _NO_HUMAN = np.zeros((0, 11)), np.zeros(0, np.int64), np.zeros((0, 3))
@@ -80,8 +79,8 @@ def prepare(scene: ScoringScene, version: str | None = None, *, dense_index: boo
         map_layer=scene.map_layers, map_ids=scene.map_ids, route_lane_ids=scene.route_lane_ids,
         centerline=scene.centerline, red_xy=r.xy, red_ring_start=r.ring_start, red_poly_ring_start=r.poly_ring_start,
         red_light_step=scene.red_light_step, human_poses=human, human_interval=float(scene.human_interval),
-        past_states=past, past_times_us=past_t, index_cells=INDEX_CELLS_DENSE if dense_index else INDEX_CELLS_SINGLE,
-        local_index=not dense_index,
+        past_states=past, past_times_us=past_t, index_cells=INDEX_CELLS_DENSE,
+        map_index=dense_index,
     )  # fmt: skip
     cache[key] = prepared
     return prepared
