@@ -1,6 +1,7 @@
 #include "scoring/simulation.hpp"
 
 #include <algorithm>
+#include <array>
 #include <cmath>
 #include <stdexcept>
 
@@ -56,6 +57,19 @@ struct Profiles {
 
 constexpr int kMaxFit = 64;  // fits of up to this many unknowns use stack storage
 
+/// Scratch space of n doubles for one fit: on the stack for fits up to kMaxFit unknowns, else on the heap.
+class Scratch {
+ public:
+  explicit Scratch(std::size_t n) {
+    if (n > stack_.size()) heap_.resize(n);
+  }
+  double* data() { return heap_.empty() ? stack_.data() : heap_.data(); }
+
+ private:
+  std::array<double, 3 * kMaxFit> stack_;
+  std::vector<double> heap_;
+};
+
 /// Solves the regularised least squares (AᵀWA + P) x = AᵀWz' of both fits of batch_lqr_utils, whose design
 /// is lower-triangular with column j covering rows i >= j with coefficient f_j (f_0 = dt, f_j = dt²
 /// otherwise) times the row weight: A = U L F with L the lower-triangular matrix of ones, F = diag(f) and
@@ -71,13 +85,8 @@ constexpr int kMaxFit = 64;  // fits of up to this many unknowns use stack stora
 /// x_0 + dt·Σ_{j<i} x_{j+1} telescopes to that).
 void solve_cumulative_fit(const double* w, const double* z, int n, double diag0, double diag, double last,
                           double* y) {
-  std::vector<double> heap;
-  double stack[3 * kMaxFit];
-  double* buf = stack;
-  if (n > kMaxFit) {
-    heap.resize(static_cast<std::size_t>(3) * n);
-    buf = heap.data();
-  }
+  Scratch scratch(static_cast<std::size_t>(3) * n);
+  double* buf = scratch.data();
   // T's lower band: t0[i] = T(i, i), t1[i] = T(i, i-1), t2[i] = T(i, i-2); factorised in place into L
   double* t0 = buf;
   double* t1 = buf + n;
@@ -126,13 +135,8 @@ Profiles fit_profiles(const Trajectory& ref) {
   Profiles out;
   out.velocity.resize(M);
   out.curvature.resize(M);
-  std::vector<double> heap;
-  double stack[2 * kMaxFit];
-  double* buf = stack;
-  if (M > kMaxFit) {
-    heap.resize(static_cast<std::size_t>(2) * M);
-    buf = heap.data();
-  }
+  Scratch scratch(static_cast<std::size_t>(2) * M);
+  double* buf = scratch.data();
   double* w = buf;
   double* z = buf + M;
   // --- velocity / acceleration fit: unknowns v0, a_0 .. a_{M-2}; rows (cos h_i, sin h_i)·(...)
