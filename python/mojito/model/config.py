@@ -45,7 +45,8 @@ class MojitoConfig:
     # tokens are told apart only through the zero-initialised joint-attention path: True adds it (the fix).
     waypoint_pos_embed: bool = True
     # The status encoder: one Linear 8 -> width (the reference), or True for Linear -> SiLU -> Linear as DiT embeds
-    # its time, so that products of speed, acceleration and command can reach the adaLN condition.
+    # its time, so that products of speed, acceleration and command can reach the adaLN condition (on the
+    # synthetic world it did not help the tiny planner: RESULTS.md, issue 6).
     status_mlp: bool = False
     adaln_zero: bool = True  # zero-initialise adaLN modulation and the final layer as DiT (reference: default init)
     # LiDAR tokeniser (Uni3D mini-PointNet): hidden of the first conv, its output, the second conv / encoder dim
