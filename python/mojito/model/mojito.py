@@ -325,7 +325,8 @@ class Mojito(nn.Module):
         t ~ U(t_min, 1) per scene, x_t = clamp(alpha x0 + sigma eps, -1, 1) on the normalised target, the
         network predicts x0 (in training mode without the sensors for a `sensor_dropout` fraction of scenes);
         the loss compares the (linearly) de-normalised prediction with the target in metres/radians: L1 (or
-        L2) per element, weight `last_waypoint_weight` on the last waypoint, mean, times `loss_scale`. Returns "loss" plus unweighted per-channel L1 for logging ("l1", "l1_x", ...).
+        L2) per element, weight `last_waypoint_weight` on the last waypoint, mean, times `loss_scale`.
+        Returns "loss" plus unweighted per-channel L1 for logging ("l1", "l1_x", ...).
         """
         batch = validate_batch(self.config, batch, need_target=True)
         target = batch["target"]
