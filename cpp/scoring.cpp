@@ -93,42 +93,66 @@ Arr<double> states_array(const sc::Trajectory& t) {
   return a;
 }
 
+/// The result dicts' keys as interned Python strings, made once (under the GIL) and never changed: each
+/// call then skips creating and hashing some 40 str objects.
+struct ResultKeys {
+  py::handle nc, dac, ddc, tlc, ep, ttc, lk, hc, comfort, prod, pdm_score, score, progress_raw, pdm_progress_raw,
+      first_collision, first_ttc, human_filtered, no_filter, human, states;
+};
+
+const ResultKeys& result_keys() {
+  static const ResultKeys keys = [] {
+    // interned strings owned by the interpreter for its whole life (never released)
+    auto k = [](const char* s) { return py::handle(PyUnicode_InternFromString(s)); };
+    return ResultKeys{k("no_at_fault_collisions"), k("drivable_area_compliance"), k("driving_direction_compliance"),
+                      k("traffic_light_compliance"), k("ego_progress"), k("time_to_collision_within_bound"),
+                      k("lane_keeping"), k("history_comfort"), k("comfort"), k("multiplicative_metrics_prod"),
+                      k("pdm_score"), k("score"), k("progress_raw"), k("pdm_progress_raw"), k("first_collision_idx"),
+                      k("first_ttc_idx"), k("human_filtered"), k("no_filter"), k("human"), k("simulated_states")};
+  }();
+  return keys;
+}
+
 py::dict metrics_dict(const sc::ProposalMetrics& m) {
+  const ResultKeys& k = result_keys();
   py::dict d;
-  d["no_at_fault_collisions"] = m.nc;
-  d["drivable_area_compliance"] = m.dac;
-  d["driving_direction_compliance"] = m.ddc;
-  d["traffic_light_compliance"] = m.tlc;
-  d["time_to_collision_within_bound"] = m.ttc;
-  d["lane_keeping"] = m.lk;
-  d["history_comfort"] = m.hc;
-  d["comfort"] = m.comfort;
-  d["progress_raw"] = m.progress_raw;
+  d[k.nc] = m.nc;
+  d[k.dac] = m.dac;
+  d[k.ddc] = m.ddc;
+  d[k.tlc] = m.tlc;
+  d[k.ttc] = m.ttc;
+  d[k.lk] = m.lk;
+  d[k.hc] = m.hc;
+  d[k.comfort] = m.comfort;
+  d[k.progress_raw] = m.progress_raw;
   return d;
 }
 
-py::dict result_dict(const sc::Result& r) {
+/// full = false: the scalar columns only (no diagnostics sub-dicts, no simulated-states array).
+py::dict result_dict(const sc::Result& r, bool full = true) {
+  const ResultKeys& k = result_keys();
   py::dict d;
-  d["no_at_fault_collisions"] = r.nc;
-  d["drivable_area_compliance"] = r.dac;
-  d["driving_direction_compliance"] = r.ddc;
-  d["traffic_light_compliance"] = r.tlc;
-  d["ego_progress"] = r.ep;
-  d["time_to_collision_within_bound"] = r.ttc;
-  d["lane_keeping"] = r.lk;
-  d["history_comfort"] = r.hc;
-  d["comfort"] = r.comfort;
-  d["multiplicative_metrics_prod"] = r.multiplicative_prod;
-  d["pdm_score"] = r.pdm_score;
-  d["score"] = r.score;
-  d["progress_raw"] = r.progress_raw;
-  d["pdm_progress_raw"] = r.pdm_progress_raw;
-  d["first_collision_idx"] = r.first_collision;
-  d["first_ttc_idx"] = r.first_ttc;
-  d["human_filtered"] = r.human_filtered;
-  d["no_filter"] = metrics_dict(r.raw);
-  d["human"] = metrics_dict(r.human);
-  d["simulated_states"] = states_array(r.states);
+  d[k.nc] = r.nc;
+  d[k.dac] = r.dac;
+  d[k.ddc] = r.ddc;
+  d[k.tlc] = r.tlc;
+  d[k.ep] = r.ep;
+  d[k.ttc] = r.ttc;
+  d[k.lk] = r.lk;
+  d[k.hc] = r.hc;
+  d[k.comfort] = r.comfort;
+  d[k.prod] = r.multiplicative_prod;
+  d[k.pdm_score] = r.pdm_score;
+  d[k.score] = r.score;
+  if (!full) return d;
+  d[k.progress_raw] = r.progress_raw;
+  d[k.pdm_progress_raw] = r.pdm_progress_raw;
+  d[k.first_collision] = r.first_collision;
+  d[k.first_ttc] = r.first_ttc;
+  d[k.human_filtered] = r.human_filtered;
+  d[k.no_filter] = metrics_dict(r.raw);
+  d[k.human] = metrics_dict(r.human);
+  d[k.states] = states_array(r.states);
   return d;
 }
 
@@ -261,7 +285,7 @@ void scoring(py::module_& m) {
            py::arg("index_cells") = 64, py::arg("map_index") = true)
       .def(
           "score",
-          [](const sc::PreparedScene& self, const Arr<double>& poses, double dt) {
+          [](const sc::PreparedScene& self, const Arr<double>& poses, double dt, bool full) {
             if (!(dt > 0.0)) throw py::value_error("interval must be positive");
             const auto p = checked_poses(poses);
             sc::Result r;
@@ -269,9 +293,10 @@ void scoring(py::module_& m) {
               py::gil_scoped_release release;
               r = self.score(p, dt);
             }
-            return result_dict(r);
+            return result_dict(r, full);
           },
-          py::arg("poses"), py::arg("interval"), "Scores one (T, 3) trajectory; returns a dict of sub-metrics")
+          py::arg("poses"), py::arg("interval"), py::arg("full") = true,
+          "Scores one (T, 3) trajectory; returns a dict of sub-metrics (full = false: the official columns only)")
       .def(
           "score_many",
           [](const sc::PreparedScene& self, const Arr<double>& poses, double dt, int num_threads) {

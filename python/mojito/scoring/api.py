@@ -90,8 +90,7 @@ def _check_trajectory(trajectory) -> np.ndarray:
     t = np.asarray(trajectory, dtype=np.float64)
     if t.ndim != 2 or t.shape[1] != 3 or len(t) == 0:
         raise ValueError(f"trajectory must be (T, 3) poses (x, y, heading), got shape {t.shape}")
-    if not np.all(np.isfinite(t)):
-        raise ValueError("trajectory holds NaN or infinite values")
+    # NaN / infinite values: the C++ binding rejects them with the same ValueError while copying the poses
     return np.ascontiguousarray(t)
 
 
@@ -116,7 +115,8 @@ def pdm_score(
     traj = _check_trajectory(trajectory)
     prepared = prepare(scene, version)
     v = 1 if (version or scene.version) == "v1" else 2
-    raw = prepared.score(traj, interval)
+    # the diagnostics and simulated states only where they are read (details, extended comfort)
+    raw = prepared.score(traj, interval, details or previous is not None)
     out: dict = _columns(raw, v)
     if previous is not None:
         if v != 2:
