@@ -69,18 +69,18 @@ def prepare(scene: ScoringScene, version: str | None = None, *, dense_index: boo
     m, r = scene.map_polygons, scene.red_light_polygons
     # the arrays go as they are (validated, contiguous, typed by ScoringScene); per-step offsets and route
     # flags are computed in C++
+    # positional (the binding's order): keyword arguments would cost a str lookup per argument
     prepared = _core.PreparedScene(
-        version=v, original=scene.scene_type == 0, t0_us=int(scene.timepoint_us), ego_state=scene.ego_state,
-        pdm_states=scene.pdm_states, pdm_times_us=scene.pdm_times_us,
-        track_type=scene.track_types, track_is_agent=scene.track_is_agent,
-        track_velocity=scene.track_velocity, num_steps=scene.num_steps, box_step=scene.box_step,
-        box_track=scene.box_track, box_corners=scene.box_corners,
-        map_xy=m.xy, map_ring_start=m.ring_start, map_poly_ring_start=m.poly_ring_start,
-        map_layer=scene.map_layers, map_ids=scene.map_ids, route_lane_ids=scene.route_lane_ids,
-        centerline=scene.centerline, red_xy=r.xy, red_ring_start=r.ring_start, red_poly_ring_start=r.poly_ring_start,
-        red_light_step=scene.red_light_step, human_poses=human, human_interval=float(scene.human_interval),
-        past_states=past, past_times_us=past_t, index_cells=INDEX_CELLS_DENSE,
-        map_index=dense_index,
+        v, scene.scene_type == 0, int(scene.timepoint_us), scene.ego_state,
+        scene.pdm_states, scene.pdm_times_us,
+        scene.track_types, scene.track_is_agent,
+        scene.track_velocity, scene.num_steps, scene.box_step,
+        scene.box_track, scene.box_corners,
+        m.xy, m.ring_start, m.poly_ring_start,
+        scene.map_layers, scene.map_ids, scene.route_lane_ids,
+        scene.centerline, r.xy, r.ring_start, r.poly_ring_start,
+        scene.red_light_step, human, float(scene.human_interval),
+        past, past_t, INDEX_CELLS_DENSE, dense_index,
     )  # fmt: skip
     cache[key] = prepared
     return prepared
