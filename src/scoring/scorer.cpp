@@ -495,6 +495,10 @@ void PreparedScene::areas_by_polygon(const std::vector<std::array<Vec2, 5>>& coo
   for (int k = 0; k < n; ++k)
     for (int c = 0; c < 5; ++c) order[5 * k + c] = {coords[k][c].y, coords[k][c].x, 5 * k + c, c == 4 ? 2u : 1u};
   std::sort(order.begin(), order.end(), [](const Point& a, const Point& b) { return a.y < b.y || (a.y == b.y && a.id < b.id); });
+  // the closed box of all the points: a polygon whose box misses it holds none of them
+  double all_x0 = std::numeric_limits<double>::infinity(), all_x1 = -all_x0;
+  for (const Point& pt : order) all_x0 = std::min(all_x0, pt.x), all_x1 = std::max(all_x1, pt.x);
+  const double all_y0 = q > 0 ? order.front().y : 0.0, all_y1 = q > 0 ? order.back().y : 0.0;
   std::vector<std::uint8_t> corner_drivable(static_cast<std::size_t>(q), 0), on_route(n, 0), distinct(n, 0), all4(n, 0);
   std::vector<std::uint8_t> lane_corners(n, 0);
   std::vector<int> cand;        // candidate point ids of one polygon, by y
@@ -511,6 +515,7 @@ void PreparedScene::areas_by_polygon(const std::vector<std::array<Vec2, 5>>& coo
     if (wanted == 0) continue;
     const PolygonView& v = map_index_[p].view();
     const AABB& box = v.box;
+    if (q == 0 || box.max_x < all_x0 || box.min_x > all_x1 || box.max_y < all_y0 || box.min_y > all_y1) continue;
     // the points in the closed box, in y order
     cand.clear(), pts.clear();
     double min_x = std::numeric_limits<double>::infinity();
