@@ -4,6 +4,10 @@
 #include <cmath>
 #include <stdexcept>
 
+#if defined(__SSE2__)
+#include <emmintrin.h>
+#endif
+
 #include "scoring/savgol.hpp"
 
 namespace mojito::scoring {
@@ -55,14 +59,29 @@ std::array<Vec2, 5> ego_coords(const State& s) {
 
 AABB box_of(const Vec2* v, std::size_t n) {
   // the same min / max as AABB::expand, in locals (the compiler cannot keep a struct's members in registers
-  // across the loop's loads)
+  // across the loop's loads); with SSE2 x and y in one register: min_pd(v, lo) is v < lo ? v : lo and
+  // max_pd(v, hi) is v > hi ? v : hi, lane for lane the std::min(lo, v) / std::max(hi, v) of the scalar loop
   AABB b;
+#if defined(__SSE2__)
+  static_assert(sizeof(Vec2) == 2 * sizeof(double), "Vec2 must be two packed doubles");
+  __m128d lo = _mm_set_pd(b.min_y, b.min_x), hi = _mm_set_pd(b.max_y, b.max_x);
+  for (std::size_t i = 0; i < n; ++i) {
+    const __m128d p = _mm_loadu_pd(&v[i].x);
+    lo = _mm_min_pd(p, lo);
+    hi = _mm_max_pd(p, hi);
+  }
+  alignas(16) double l[2], h[2];
+  _mm_store_pd(l, lo);
+  _mm_store_pd(h, hi);
+  b.min_x = l[0], b.min_y = l[1], b.max_x = h[0], b.max_y = h[1];
+#else
   double x0 = b.min_x, y0 = b.min_y, x1 = b.max_x, y1 = b.max_y;
   for (std::size_t i = 0; i < n; ++i) {
     x0 = std::min(x0, v[i].x), y0 = std::min(y0, v[i].y);
     x1 = std::max(x1, v[i].x), y1 = std::max(y1, v[i].y);
   }
   b.min_x = x0, b.min_y = y0, b.max_x = x1, b.max_y = y1;
+#endif
   return b;
 }
 
@@ -255,10 +274,8 @@ PreparedScene::PreparedScene(Scene scene, Version version, int index_cells, Inde
       static_cast<int>(sc.step_red_start.size()) != sc.num_steps + 1)
     throw std::invalid_argument("scene step offsets do not match num_steps");
   const std::size_t nb = sc.box_track.size();
-  box_centroid_.resize(nb);
   box_aabb_.resize(nb);
   for (std::size_t i = 0; i < nb; ++i) {
-    box_centroid_[i] = ring_centroid(sc.box_corners[i].data(), 4);
     box_aabb_[i] = box_of(sc.box_corners[i].data(), 4);
   }
   track_removed_.assign(sc.track_type.size(), 0);
@@ -624,7 +641,7 @@ ProposalMetrics PreparedScene::evaluate(const Trajectory& states, bool history, 
         } else if (!sc.track_is_agent[t] ||
                    std::hypot(sc.track_velocity[t].x, sc.track_velocity[t].y) <= kCollisionStopped) {
           at_fault = true;  // STOPPED_TRACK
-        } else if (is_behind(s, box_centroid_[i])) {
+        } else if (is_behind(s, ring_centroid(sc.box_corners[i].data(), 4))) {
           at_fault = false;  // ACTIVE_REAR
         } else if (segment_intersects_polygon(e[0], e[3], sc.box_corners[i].data(), 4)) {
           at_fault = true;  // ACTIVE_FRONT
@@ -697,10 +714,12 @@ ProposalMetrics PreparedScene::evaluate(const Trajectory& states, bool history, 
           const int t = sc.box_track[i];
           if (track_removed_[t] || ignored[t]) continue;
           if (!intersects(poly.data(), 4, pb, sc.box_corners[i].data(), 4, box_aabb_[i])) continue;
-          bool violation = is_ahead(s, box_centroid_[i]);
+          // the box's centroid, only for the few boxes that meet the ego (not kept for every box)
+          const Vec2 centroid = ring_centroid(sc.box_corners[i].data(), 4);
+          bool violation = is_ahead(s, centroid);
           if (!violation) {
             if (in_inter < 0) in_inter = in_intersection({s[X], s[Y]}) ? 1 : 0;
-            violation = (lanes_or_off || in_inter == 1) && !is_behind(s, box_centroid_[i]);
+            violation = (lanes_or_off || in_inter == 1) && !is_behind(s, centroid);
           }
           if (violation) {
             m.ttc = 0.0;

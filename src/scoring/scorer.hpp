@@ -157,7 +157,6 @@ class PreparedScene {
   Scene scene_;
   Version version_;
   std::vector<std::uint8_t> track_removed_;  // v2 log replay: tracks overlapping the ego at t0
-  std::vector<Vec2> box_centroid_;
   std::vector<AABB> box_aabb_;
   std::vector<IndexedPolygon> map_index_;  // kMap: banded; kNone: unbanded (views only)
   std::vector<PolygonView> red_views_;
