@@ -239,3 +239,14 @@ def test_bad_batches_and_versions(vectors: Path, cases: dict) -> None:
     with pytest.raises(ValueError, match="same log"):
         other = load_metric_cache(vectors / cases["vis_002"]["files"]["v2"])
         pdm_score(scene, np.zeros((8, 3)), previous=(other, np.zeros((8, 3))))
+
+
+def test_plain_columns_equal_detailed(vectors: Path, cases: dict) -> None:
+    """pdm_score without details (the binding's scalar-only result) gives the columns of details=True."""
+    for version in ("v1", "v2"):
+        for i in ("vis_001", "vis_010"):
+            scene = load_metric_cache(vectors / cases[i]["files"][version])
+            poses = np.asarray(cases[i]["trajectory"]["poses"])
+            for traj in (poses, poses + [0.5, -0.3, 0.02]):
+                full = pdm_score(scene, traj, details=True)
+                assert pdm_score(scene, traj) == {k: v for k, v in full.items() if k != "debug"}
