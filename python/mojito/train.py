@@ -344,7 +344,7 @@ def train(cfg: TrainConfig, train_set: Dataset, val_set: Dataset | None = None, 
     model = build_model(cfg.agent, model_cfg).to(env.device)
     params = [p for p in model.parameters() if p.requires_grad]
     # the fused kernel: one pass over all parameters instead of one small op per tensor (3.5x less optimiser
-    # CPU time for MOJITO-tiny's 300 tensors; CPU and CUDA both have it)
+    # CPU time for MOJITO-tiny's 395 tensors; CPU and CUDA both have it)
     optimizer = torch.optim.AdamW(params, lr=cfg.peak_lr(), weight_decay=cfg.weight_decay,
                                   fused=env.device.type in ("cpu", "cuda"))
     scheduler = torch.optim.lr_scheduler.LambdaLR(optimizer, lambda s: lr_at(s, cfg) / cfg.peak_lr())

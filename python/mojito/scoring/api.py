@@ -154,8 +154,8 @@ def pdm_score_many(
         t = np.asarray(trajectories, dtype=np.float64)
         if t.ndim != 3 or t.shape[2] != 3 or t.shape[1] == 0:
             raise ValueError(f"trajectories must be (K, T, 3), got shape {t.shape}")
-        if not np.all(np.isfinite(t)):
-            raise ValueError("trajectories hold NaN or infinite values")
+        if not np.all(np.isfinite(t)):  # before the scene is prepared (the binding would say the same after)
+            raise ValueError("trajectory holds NaN or infinite values")
         v = 1 if (version or scenes.version) == "v1" else 2
         prepared = prepare(scenes, version, dense_index=len(t) >= 64)
         raw = prepared.score_many(np.ascontiguousarray(t), interval, num_threads)
