@@ -3,10 +3,12 @@ sampler, planning determinism, bad batches, attention capture and a short overfi
 
 from __future__ import annotations
 
+import numpy as np
 import pytest
 import torch
 
 from mojito.model import Mojito, MojitoConfig, example_batch
+from mojito.model.mojito import mirror_scenes
 from mojito.model.diffusion import VPSDE, dpm_solver_pp
 
 # a very small config for properties that do not need `tiny`'s size
@@ -232,6 +234,63 @@ def test_sensor_dropout_acts_in_training_only():
     assert model.loss(batch, gen(1))["loss"] != train_loss
     with pytest.raises(ValueError, match="sensor_dropout"):
         cfg.replace(sensor_dropout=1.0)
+
+
+def test_mirror_scenes_mirrors_the_chosen_scenes_and_is_an_involution():
+    cfg = MojitoConfig.preset("tiny", **MICRO)
+    batch = example_batch(cfg, 4, gen(0))
+    batch["status"][:, 5] = 0.3  # some lateral velocity to flip
+    which = torch.tensor([True, False, True, False])
+    m = mirror_scenes(batch, which)
+    for key in batch:
+        assert torch.equal(m[key][~which], batch[key][~which]), key
+        assert torch.equal(mirror_scenes(m, which)[key], batch[key]), key
+    assert torch.equal(m["image"][0], batch["image"][0].flip(-1))
+    assert torch.equal(m["status"][0, [0, 1, 2, 3]], batch["status"][0, [2, 1, 0, 3]])  # left <-> right
+    assert torch.equal(m["status"][0, 4:], batch["status"][0, 4:] * torch.tensor([1.0, -1, 1, -1]))
+    assert torch.equal(m["target"][0], batch["target"][0] * torch.tensor([1.0, -1, -1]))
+    assert torch.equal(m["lidar_points"][0][..., [0, 2]], batch["lidar_points"][0][..., [0, 2]])
+    assert torch.equal(m["lidar_points"][0][..., 1], -batch["lidar_points"][0][..., 1])
+    assert torch.equal(m["lidar_mask"], batch["lidar_mask"])
+
+
+def test_mirrored_tokens_are_the_tokens_of_the_mirrored_cloud():
+    """Negating centre y and point dy of PillarGroup's tokens gives the tokens of the cloud with y negated (as
+    sets: the token order is by density and cell index). Clouds sparse enough that every point is kept."""
+    from mojito.lidar import pillar_group
+
+    rng = np.random.default_rng(0)
+    cloud = np.column_stack([rng.uniform(0.1, 31.9, 300), rng.uniform(-15.9, 15.9, 300), rng.uniform(-2, 3, 300)])
+    kw = dict(num_pillars=512, points_per_pillar=64, seed=0)
+    a, b = pillar_group(cloud, **kw), pillar_group(cloud * [1.0, -1.0, 1.0], **kw)
+    which = torch.ones(1, dtype=torch.bool)
+    fake = {"image": torch.zeros(1, 3, 2, 2), "status": torch.zeros(1, 8),
+            "lidar_points": torch.as_tensor(a.points[None]), "lidar_centers": torch.as_tensor(a.centers[None])}
+    m = mirror_scenes(fake, which)
+
+    def token_set(points, centers, mask):
+        return sorted((tuple(np.round(c, 5)), tuple(sorted(map(tuple, np.round(p, 5)))))
+                      for p, c, ok in zip(points, centers, mask) if ok)
+
+    assert token_set(m["lidar_points"][0].numpy(), m["lidar_centers"][0].numpy(), a.mask) == \
+        token_set(b.points, b.centers, b.mask)
+
+
+def test_mirror_augment_mirrors_in_training_only():
+    cfg = MojitoConfig.preset("tiny", **MICRO, mirror_augment=1.0)
+    model = randomized(cfg)
+    batch = example_batch(cfg, 4, gen(0))
+    plain = randomized(cfg.replace(mirror_augment=0.0))
+    assert model.loss(batch, gen(1))["loss"] == plain.loss(batch, gen(1))["loss"]  # eval: never mirrored
+    model.train(), plain.train()
+    mirrored = mirror_scenes(batch, torch.ones(4, dtype=torch.bool))
+    # the mirror draw comes after every other draw, so the same generator gives the same t and noise
+    torch.testing.assert_close(model.loss(batch, gen(1))["loss"], plain.loss(mirrored, gen(1))["loss"])
+    assert model.loss(batch, gen(1))["loss"] != plain.loss(batch, gen(1))["loss"]
+    with pytest.raises(ValueError, match="mirror_augment"):
+        cfg.replace(mirror_augment=1.5)
+    with pytest.raises(ValueError, match="point_features"):
+        cfg.replace(point_features=4)
 
 
 def test_camera_only_runs_without_lidar_keys():

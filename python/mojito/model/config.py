@@ -59,6 +59,11 @@ class MojitoConfig:
     # the joint attention (the action stream then sees only time and status), so the planner must learn the
     # ego's own dynamics instead of memorising scenes through the sensors. 0 (the authors' recipe) turns it off.
     sensor_dropout: float = 0.0
+    # Mirror augmentation: in training, this fraction of scenes is mirrored left-right (image columns, LiDAR y,
+    # command left <-> right, lateral velocity and acceleration, target y and heading): the mirrored scene is a
+    # consistent world (driving on the other side), so the planner sees twice the situations. Needs the
+    # reference point features (dx, dy, z). 0 (the authors' recipe) turns it off.
+    mirror_augment: float = 0.0
     rope_rescale: float = 2.0  # train-time RoPE coordinate rescale in [1/r, r] (DINOv3); 1 turns it off
     layerscale_init: float = 1e-5  # DINOv3 LayerScale init when no weights are loaded
     # diffusion
@@ -94,6 +99,9 @@ class MojitoConfig:
         need(0.0 < self.t_min < 1.0 and 0.0 < self.beta_min < self.beta_max, "diffusion schedule out of range")
         need(self.rope_rescale >= 1.0, "rope_rescale must be >= 1")
         need(0.0 <= self.sensor_dropout < 1.0, f"sensor_dropout must be in [0, 1), got {self.sensor_dropout}")
+        need(0.0 <= self.mirror_augment <= 1.0, f"mirror_augment must be in [0, 1], got {self.mirror_augment}")
+        need(self.mirror_augment == 0.0 or self.point_features == 3,
+             f"mirror_augment needs the (dx, dy, z) point features, got point_features={self.point_features}")
         object.__setattr__(self, "modalities", tuple(self.modalities))
         object.__setattr__(self, "image_size", tuple(self.image_size))
 

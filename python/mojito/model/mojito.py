@@ -323,7 +323,8 @@ class Mojito(nn.Module):
         """Diffusion training loss of one batch (the reference recipe).
 
         t ~ U(t_min, 1) per scene, x_t = clamp(alpha x0 + sigma eps, -1, 1) on the normalised target, the
-        network predicts x0 (in training mode without the sensors for a `sensor_dropout` fraction of scenes);
+        network predicts x0 (in training mode without the sensors for a `sensor_dropout` fraction of scenes,
+        and with a `mirror_augment` fraction of scenes mirrored left-right: `mirror_scenes`);
         the loss compares the (linearly) de-normalised prediction with the target in metres/radians: L1 (or
         L2) per element, weight `last_waypoint_weight` on the last waypoint, mean, times `loss_scale`.
         Returns "loss" plus unweighted per-channel L1 for logging ("l1", "l1_x", ...).
@@ -333,11 +334,14 @@ class Mojito(nn.Module):
         B, dev = target.shape[0], target.device
         t = self.config.t_min + (1 - self.config.t_min) * _rand((B,), generator, dev, target.dtype)
         eps = _randn(target.shape, generator, dev, target.dtype)
-        a, s = self.sde.alpha(t)[:, None, None], self.sde.sigma(t)[:, None, None]
-        x_t = (a * self.normalize_traj(target) + s * eps).clamp(-1, 1)
         drop = None
         if self.training and self.config.sensor_dropout > 0:
             drop = _rand((B,), generator, dev, target.dtype) < self.config.sensor_dropout
+        if self.training and self.config.mirror_augment > 0:
+            batch = mirror_scenes(batch, _rand((B,), generator, dev, target.dtype) < self.config.mirror_augment)
+            target = batch["target"]
+        a, s = self.sde.alpha(t)[:, None, None], self.sde.sigma(t)[:, None, None]
+        x_t = (a * self.normalize_traj(target) + s * eps).clamp(-1, 1)
         pred = self.denormalize_traj(self.denoise(self.encode(batch, drop), x_t, t))
         err = pred - target  # (B, 8, 3)
         w = torch.ones(self.config.num_waypoints, 1, device=dev, dtype=err.dtype)
@@ -461,6 +465,35 @@ def validate_batch(config: MojitoConfig, batch: dict[str, Tensor], need_target: 
         if not torch.isfinite(batch[key]).all():
             raise ValueError(f"batch[{key!r}] contains NaN or inf")
     return batch
+
+
+def mirror_scenes(batch: dict[str, Tensor], which: Tensor) -> dict[str, Tensor]:
+    """The batch with the scenes where `which` (B,) is True mirrored left-right (y -> -y), as if the world were.
+
+    Image columns reversed (the [L0 | F0 | R0] panorama is symmetric, so left and right views swap); LiDAR
+    centre y and point dy (the reference features dx, dy, z) negated; command left <-> right (one-hot columns
+    0 and 2), lateral velocity and acceleration (status columns 5 and 7) negated; target y and heading
+    negated. Mirroring twice gives the batch back; other keys are passed through.
+    """
+    def pick(key: str, mirrored: Tensor) -> None:
+        x = batch[key]
+        out[key] = torch.where(which.view(-1, *([1] * (x.dim() - 1))), mirrored, x)
+
+    def negate(x: Tensor, *cols: int) -> Tensor:
+        sign = torch.ones(x.shape[-1], dtype=x.dtype, device=x.device)
+        sign[list(cols)] = -1
+        return x * sign
+
+    out = dict(batch)
+    pick("image", batch["image"].flip(-1))
+    status = negate(batch["status"], 5, 7)
+    pick("status", status[:, [2, 1, 0, *range(3, status.shape[1])]])
+    if "lidar_points" in batch:
+        pick("lidar_points", negate(batch["lidar_points"], 1))
+        pick("lidar_centers", negate(batch["lidar_centers"], 1))
+    if "target" in batch:
+        pick("target", negate(batch["target"], 1, 2))
+    return out
 
 
 def example_batch(config: MojitoConfig, batch_size: int, generator: torch.Generator | None = None,
