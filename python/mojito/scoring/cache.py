@@ -14,7 +14,6 @@ import lzma
 import math
 import pickle
 import struct
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Iterator
 
@@ -196,25 +195,72 @@ def _unpickle(raw: bytes) -> Any:
 _BOX_WKB_LEN = 1 + 4 + 4 + 4 + 5 * 16  # one ring of 5 points (4 corners + closing vertex)
 
 
+_D2 = struct.Struct("<2d")
+_D2_BE = struct.Struct(">2d")
+_U32 = struct.Struct("<I")
+_U32_BE = struct.Struct(">I")
+
+
 def _parse_polygon_wkb(data: bytes) -> list[np.ndarray]:
     """Rings (open, (K, 2)) of one WKB Polygon."""
+    return [
+        np.frombuffer(data, dtype="<f8" if little else ">f8", count=2 * k, offset=off).reshape(k, 2)
+        for little, off, k, _ in _polygon_rings(data)
+    ]
+
+
+def _polygon_rings(data: Any) -> list[tuple[bool, int, int, int]]:
+    """(little-endian, byte offset, open vertex count, stored vertex count) of each ring of one WKB
+    Polygon; the closing vertex (a last vertex equal to the first) is not counted in the open count."""
+    if not isinstance(data, (bytes, bytearray)):
+        raise ValueError(f"a WKB polygon is {type(data).__name__}, not bytes")
     if len(data) < 9:
         raise ValueError("truncated WKB polygon")
-    endian = "<" if data[0] == 1 else ">"
-    (gtype,) = struct.unpack_from(endian + "I", data, 1)
+    little = data[0] == 1
+    u32, d2 = (_U32, _D2) if little else (_U32_BE, _D2_BE)
+    (gtype,) = u32.unpack_from(data, 1)
     if gtype != 3:
         raise ValueError(f"WKB geometry type {gtype} is not a Polygon")
-    (nrings,) = struct.unpack_from(endian + "I", data, 5)
-    off, rings = 9, []
+    (nrings,) = u32.unpack_from(data, 5)
+    off, rings, size = 9, [], len(data)
     for _ in range(nrings):
-        (npts,) = struct.unpack_from(endian + "I", data, off)
-        off += 4
-        if off + 16 * npts > len(data):
+        if off + 4 > size:
             raise ValueError("truncated WKB polygon")
-        ring = np.frombuffer(data, dtype=endian + "f8", count=2 * npts, offset=off).reshape(npts, 2)
+        (npts,) = u32.unpack_from(data, off)
+        off += 4
+        if off + 16 * npts > size:
+            raise ValueError("truncated WKB polygon")
+        k = npts
+        if npts > 1 and d2.unpack_from(data, off) == d2.unpack_from(data, off + 16 * (npts - 1)):
+            k -= 1  # the closing vertex (compared as floats, as np.array_equal does)
+        rings.append((little, off, k, npts))
         off += 16 * npts
-        rings.append(ring[:-1] if npts > 1 and np.array_equal(ring[0], ring[-1]) else ring)
     return rings
+
+
+def _polygon_set(wkbs: list) -> PolygonSet:
+    """A `PolygonSet` of WKB polygons in one pass: the same vertices, ring and polygon starts (and the same
+    errors) as `PolygonSet.from_list` of the parsed rings, with one numpy call for all coordinates."""
+    chunks: list[bytes] = []
+    ring_start, poly_ring_start = [0], [0]
+    n = 0
+    for w in wkbs:
+        rings = _polygon_rings(w)
+        if not rings:
+            raise ValueError("a WKB polygon has no rings")
+        for little, off, k, _ in rings:
+            d2 = _D2 if little else _D2_BE
+            if k > 1 and d2.unpack_from(w, off) == d2.unpack_from(w, off + 16 * (k - 1)):
+                k -= 1  # PolygonSet.from_list drops a (second) repeated closing vertex too
+            if k < 3:
+                raise ValueError(f"a polygon ring needs at least 3 distinct vertices, got {k}")
+            part = bytes(w[off : off + 16 * k])
+            chunks.append(part if little else np.frombuffer(part, ">f8").astype("<f8").tobytes())
+            n += k
+            ring_start.append(n)
+        poly_ring_start.append(len(ring_start) - 1)
+    xy = np.frombuffer(bytearray(b"".join(chunks)), dtype="<f8").reshape(-1, 2) if chunks else np.zeros((0, 2))
+    return PolygonSet(xy, np.asarray(ring_start, np.int64), np.asarray(poly_ring_start, np.int64))
 
 
 def _box_corners_from_wkb(wkbs: list[bytes]) -> np.ndarray:
@@ -243,70 +289,103 @@ def _box_corners_from_wkb(wkbs: list[bytes]) -> np.ndarray:
 # --------------------------------------------------------------------------------------------------------
 
 
-def _f(v: Any) -> float:
-    return float(v)
-
-
 def _se2(s: Any) -> tuple[float, float, float]:
     return float(s.x), float(s.y), float(s.heading)
 
 
-def _vec(v: Any) -> tuple[float, float]:
-    return float(v._x), float(v._y)
+def _ego_rows(states: Any) -> tuple[list[tuple[float, ...]], list[int]]:
+    """NAVSIM 11-float states (rear axle) and times (µs) of cached EgoStates, as rows for one numpy call."""
+    rows, times = [], []
+    cos, sin = math.cos, math.sin
+    for ego in states:
+        fp = ego._car_footprint
+        dyn = ego._dynamic_car_state
+        if "rear_axle" in fp.__dict__:
+            ra = fp.rear_axle
+            x, y, h = float(ra.x), float(ra.y), float(ra.heading)
+        else:
+            c = fp._center
+            cx, cy, h = float(c.x), float(c.y), float(c.heading)
+            d = float(dyn._rear_axle_to_center_dist)
+            x, y = cx - d * cos(h), cy - d * sin(h)
+        v, a = dyn._rear_axle_velocity_2d, dyn._rear_axle_acceleration_2d
+        rows.append(
+            (
+                x, y, h, float(v._x), float(v._y), float(a._x), float(a._y), float(ego._tire_steering_angle),
+                float(dyn._tire_steering_rate), float(dyn._angular_velocity), float(dyn._angular_acceleration),
+            )
+        )  # fmt: skip
+        times.append(int(ego._time_point.time_us))
+    return rows, times
 
 
-def _ego_state_array(ego: Any) -> tuple[np.ndarray, int]:
-    """NAVSIM 11-float state (rear axle) and time (µs) of a cached EgoState."""
-    fp = ego._car_footprint
-    dyn = ego._dynamic_car_state
-    if "rear_axle" in fp.__dict__:
-        x, y, h = _se2(fp.rear_axle)
-    else:
-        cx, cy, h = _se2(fp._center)
-        d = float(dyn._rear_axle_to_center_dist)
-        x, y = cx - d * math.cos(h), cy - d * math.sin(h)
-    vx, vy = _vec(dyn._rear_axle_velocity_2d)
-    ax, ay = _vec(dyn._rear_axle_acceleration_2d)
-    state = (
-        x, y, h, vx, vy, ax, ay, _f(ego._tire_steering_angle), _f(dyn._tire_steering_rate),
-        _f(dyn._angular_velocity), _f(dyn._angular_acceleration),
-    )  # fmt: skip
-    return np.array(state, dtype=np.float64), int(ego._time_point.time_us)
+def _ego_states(states: Any) -> tuple[np.ndarray, np.ndarray]:
+    rows, times = _ego_rows(states)
+    if not rows:
+        raise ValueError("an ego trajectory holds no states")
+    return np.array(rows, dtype=np.float64), np.asarray(times, dtype=np.int64)
 
 
-def _ego_states(states: list) -> tuple[np.ndarray, np.ndarray]:
-    rows, times = zip(*(_ego_state_array(s) for s in states))
-    return np.stack(rows), np.asarray(times, dtype=np.int64)
-
-
-@dataclass
 class _Tracks:
-    tokens: list[str]
-    index: dict[str, int]
-    types: list[int]
-    is_agent: list[bool]
-    velocity: list[tuple[float, float]]
+    """The track table being built: first occurrence of each token."""
+
+    __slots__ = ("tokens", "index", "types", "is_agent", "velocity")
+
+    def __init__(self) -> None:
+        self.tokens: list[str] = []
+        self.index: dict[str, int] = {}
+        self.types: list[int] = []
+        self.is_agent: list[bool] = []
+        self.velocity: list[tuple[float, float]] = []
+
+    def add(self, token: str, d: dict, vel: tuple[float, float]) -> int:
+        i = len(self.tokens)
+        self.index[token] = i
+        self.tokens.append(token)
+        self.types.append(int(d["_tracked_object_type"].value))
+        self.is_agent.append("_velocity" in d)
+        self.velocity.append(vel)
+        return i
 
 
-def _track_of(obj: Any) -> tuple[str, int, bool, tuple[float, float], tuple[float, float, float], tuple]:
-    d = obj.__dict__
-    is_agent = "_velocity" in d
-    vel = d["_velocity"] if is_agent else d.get("velocity")
-    box = d["_box"]
-    return (
-        d["_metadata"].track_token,
-        int(d["_tracked_object_type"].value),
-        is_agent,
-        _vec(vel) if vel is not None else (0.0, 0.0),
-        _se2(box._center),
-        (float(box._length), float(box._width)),
-    )
+def _velocity_of(d: dict) -> tuple[float, float]:
+    vel = d["_velocity"] if "_velocity" in d else d.get("velocity")
+    return (float(vel._x), float(vel._y)) if vel is not None else (0.0, 0.0)
+
+
+class _Boxes:
+    """The per-step box table being built (one list per column)."""
+
+    __slots__ = ("step", "track", "pose", "size", "vel", "wkb")
+
+    def __init__(self) -> None:
+        self.step: list[int] = []
+        self.track: list[int] = []
+        self.pose: list[tuple[float, float, float]] = []
+        self.size: list[tuple[float, float]] = []
+        self.vel: list[tuple[float, float]] = []
+        self.wkb: list[Any] = []
+
+    def add(self, k: int, track: int, d: dict, vel: tuple[float, float], wkb: Any) -> None:
+        box = d["_box"]
+        c = box._center
+        self.step.append(k)
+        self.track.append(track)
+        self.pose.append((float(c.x), float(c.y), float(c.heading)))
+        self.size.append((float(box._length), float(box._width)))
+        self.vel.append(vel)
+        self.wkb.append(wkb)
+
+
+def _red_light_id(tok: str) -> str:
+    return tok[len("red_light_") :] if tok.startswith("red_light_") else tok
 
 
 def _scene_from_cache(cache: Any, source: str) -> ScoringScene:
     d = cache.__dict__
     version = "v2" if "timepoint" in d else "v1"
-    ego_state, t0 = _ego_state_array(d["ego_state"])
+    (ego_row,), (t0,) = _ego_rows([d["ego_state"]])
+    ego_state = np.array(ego_row, dtype=np.float64)
     pdm_states, pdm_times = _ego_states(d["trajectory"]._args[0])
 
     obs = d["observation"].__dict__
@@ -315,64 +394,49 @@ def _scene_from_cache(cache: Any, source: str) -> ScoringScene:
 
     # track table: first occurrence of each token (v2 rebuilds it from the detections, as
     # PDMObservation.update_detections_tracks does; v1 keeps the cached _unique_objects)
-    tracks = _Tracks([], {}, [], [], [])
-
-    def add_track(token: str, obj: Any) -> None:
-        _, typ, is_agent, vel, _, _ = _track_of(obj)
-        tracks.index[token] = len(tracks.tokens)
-        tracks.tokens.append(token)
-        tracks.types.append(typ)
-        tracks.is_agent.append(is_agent)
-        tracks.velocity.append(vel)
-
-    if obs.get("_detections_tracks") is None:
+    tracks = _Tracks()
+    boxes = _Boxes()
+    rl_step, rl_ids, rl_wkbs = [], [], []
+    detections = obs.get("_detections_tracks")
+    if detections is None:
         for token, obj in unique.items():
-            add_track(token, obj)
+            tracks.add(token, obj.__dict__, _velocity_of(obj.__dict__))
 
     # per-step boxes: v2 stores the detections (with poses/velocities); v1 only the occupancy polygons
-    box_step, box_track, box_pose, box_size, box_vel, box_wkb = [], [], [], [], [], []
-    rl_step, rl_ids, rl_polys = [], [], []
-    detections = obs.get("_detections_tracks")
     if detections is not None:
+        index = tracks.index
         for k, det in enumerate(detections):
             for obj in det.tracked_objects.tracked_objects:
-                tok, typ, is_agent, vel, pose, size = _track_of(obj)
-                if tok not in tracks.index:
-                    add_track(tok, obj)
-                box = obj._box.__dict__
-                box_step.append(k)
-                box_track.append(tracks.index[tok])
-                box_pose.append(pose)
-                box_size.append(size)
-                box_vel.append(vel)
-                box_wkb.append(box.get("geometry"))
+                od = obj.__dict__
+                tok = od["_metadata"].track_token
+                vel = _velocity_of(od)
+                i = index.get(tok)
+                if i is None:
+                    i = tracks.add(tok, od, vel)
+                boxes.add(k, i, od, vel, od["_box"].__dict__.get("geometry"))
         for k, (tokens, polys) in enumerate(obs["_occupancy_maps_tl"]):
             for tok, poly in zip(tokens, polys):
                 rl_step.append(k)
-                rl_ids.append(tok[len("red_light_") :] if tok.startswith("red_light_") else tok)
-                rl_polys.append(_parse_polygon_wkb(poly))
+                rl_ids.append(_red_light_id(tok))
+                rl_wkbs.append(poly)
         num_steps = len(detections)
     else:
+        index = tracks.index
         for k, occ in enumerate(maps):
             tokens, polys = occ._args[0], occ._args[1]
             for tok, poly in zip(tokens, polys):
                 if "red_light" in tok:
                     rl_step.append(k)
-                    rl_ids.append(tok[len("red_light_") :] if tok.startswith("red_light_") else tok)
-                    rl_polys.append(_parse_polygon_wkb(poly))
+                    rl_ids.append(_red_light_id(tok))
+                    rl_wkbs.append(poly)
                     continue
-                obj = unique[tok]
-                _, _, _, vel, pose, size = _track_of(obj)
-                box_step.append(k)
-                box_track.append(tracks.index[tok])
-                box_pose.append(pose)
-                box_size.append(size)
-                box_vel.append(vel)
-                box_wkb.append(poly)
+                od = unique[tok].__dict__
+                boxes.add(k, index[tok], od, _velocity_of(od), poly)
         num_steps = len(maps)
 
-    pose_arr = np.asarray(box_pose, dtype=np.float64).reshape(-1, 3)
-    size_arr = np.asarray(box_size, dtype=np.float64).reshape(-1, 2)
+    pose_arr = np.array(boxes.pose, dtype=np.float64).reshape(-1, 3)
+    size_arr = np.array(boxes.size, dtype=np.float64).reshape(-1, 2)
+    box_wkb = boxes.wkb
     if any(w is None for w in box_wkb):  # geometry not cached: recompute as nuPlan's OrientedBox does
         from mojito.scoring.scene import box_corners
 
@@ -385,8 +449,10 @@ def _scene_from_cache(cache: Any, source: str) -> ScoringScene:
 
     # drivable map
     dm_tokens, dm_layers, dm_polys = d["drivable_area_map"]._args[:3]
-    map_polygons = PolygonSet.from_list([_rings_to_item(_parse_polygon_wkb(p)) for p in dm_polys])
-    centerline = np.array([_se2(s) for s in d["centerline"]._args[0]], dtype=np.float64)
+    map_polygons = _polygon_set(dm_polys)
+    centerline = np.array(
+        [(float(s.x), float(s.y), float(s.heading)) for s in d["centerline"]._args[0]], dtype=np.float64
+    )
 
     extra: dict[str, Any] = {}
     if version == "v2":
@@ -422,30 +488,26 @@ def _scene_from_cache(cache: Any, source: str) -> ScoringScene:
         pdm_states=pdm_states,
         pdm_times_us=pdm_times,
         track_tokens=tracks.tokens,
-        track_types=np.asarray(tracks.types, np.int8),
-        track_is_agent=np.asarray(tracks.is_agent, bool),
-        track_velocity=np.asarray(tracks.velocity, np.float64).reshape(-1, 2),
-        box_step=np.asarray(box_step, np.int32),
-        box_track=np.asarray(box_track, np.int32),
+        track_types=np.array(tracks.types, np.int8),
+        track_is_agent=np.array(tracks.is_agent, bool),
+        track_velocity=np.array(tracks.velocity, np.float64).reshape(-1, 2),
+        box_step=np.array(boxes.step, np.int32),
+        box_track=np.array(boxes.track, np.int32),
         box_pose=pose_arr,
         box_size=size_arr,
-        box_velocity=np.asarray(box_vel, np.float64).reshape(-1, 2),
+        box_velocity=np.array(boxes.vel, np.float64).reshape(-1, 2),
         box_corners=corners,
         num_steps=num_steps,
         map_polygons=map_polygons,
-        map_layers=np.asarray([int(x.value) for x in dm_layers], np.int8),
+        map_layers=np.array([int(x.value) for x in dm_layers], np.int8),
         map_ids=[str(t) for t in dm_tokens],
         route_lane_ids=[str(t) for t in d["route_lane_ids"]],
         centerline=centerline,
-        red_light_step=np.asarray(rl_step, np.int32),
+        red_light_step=np.array(rl_step, np.int32),
         red_light_ids=rl_ids,
-        red_light_polygons=PolygonSet.from_list([_rings_to_item(r) for r in rl_polys]),
+        red_light_polygons=_polygon_set(rl_wkbs),
         **extra,
     )
-
-
-def _rings_to_item(rings: list[np.ndarray]) -> Any:
-    return rings[0] if len(rings) == 1 else (rings[0], rings[1:])
 
 
 # --------------------------------------------------------------------------------------------------------
@@ -477,7 +539,7 @@ def load_metric_cache(path: str | Path) -> ScoringScene:
         return _scene_from_cache(cache, str(path))
     except ValueError as err:
         raise ValueError(f"{path}: {err}") from err
-    except (KeyError, AttributeError, TypeError, IndexError) as err:
+    except (KeyError, AttributeError, TypeError, IndexError, OverflowError) as err:
         raise ValueError(f"{path}: metric cache lacks an expected field ({type(err).__name__}: {err})") from err
 
 
