@@ -26,25 +26,45 @@ class UnsafeCacheError(pickle.UnpicklingError, ValueError):
     """The pickle names a global that a NAVSIM metric cache never contains."""
 
 
-class _Record:
-    """An inert stand-in for a nuPlan / NAVSIM object: BUILD fills its __dict__ (or slots) in C."""
+class _Record(dict):
+    """An inert stand-in for a nuPlan / NAVSIM object pickled as NEWOBJ + BUILD with a `__dict__` state:
+    a dict of its attributes. NEWOBJ runs `dict.__new__` and BUILD `dict.update` (a C method found as
+    `__setstate__`): no Python code runs per object and no attribute is set through `setattr`."""
 
-    __slots__ = ("__dict__",)
-    _args: tuple = ()
+    __slots__ = ()
+    __setstate__ = dict.update
 
     def __reduce__(self):  # never re-pickled
         raise TypeError("cache records cannot be pickled")
 
 
-class _Reduced(_Record):
+class _SlotRecord(list):
+    """Stand-in for a `__slots__` class (StateSE2, StateVector2D, TimePoint), whose BUILD state is
+    `(None, {slot: value})`: `list.extend` (as `__setstate__`, in C) keeps it as `[None, slots]`."""
+
+    __slots__ = ()
+    __setstate__ = list.extend
+
+    def __reduce__(self):  # never re-pickled
+        raise TypeError("cache records cannot be pickled")
+
+
+class _Reduced:
     """Stand-in for a class the pickle calls with arguments (REDUCE): the arguments are kept."""
+
+    __slots__ = ("_args",)
 
     def __init__(self, *args: Any) -> None:
         self._args = args
 
+    def __reduce__(self):  # never re-pickled
+        raise TypeError("cache records cannot be pickled")
+
 
 class _Enum(_Reduced):
     """Stand-in for an enum member pickled as Class(value)."""
+
+    __slots__ = ()
 
     @property
     def value(self) -> Any:
@@ -52,7 +72,8 @@ class _Enum(_Reduced):
 
 
 # Every nuPlan / NAVSIM class a v1.1 or v2.x metric cache holds (navsim_vectors/README.md, "What a reader
-# must handle"). NEWOBJ classes become _Record subclasses, REDUCE classes _Reduced, enums _Enum.
+# must handle"). NEWOBJ classes become _Record subclasses (_SlotRecord for the `__slots__` classes), REDUCE
+# classes _Reduced, enums _Enum.
 _NEWOBJ = {
     "navsim.common.dataclasses": ["Trajectory"],
     "navsim.planning.metric_caching.metric_cache": ["MapParameters", "MetricCache"],
@@ -63,11 +84,13 @@ _NEWOBJ = {
     "nuplan.common.actor_state.ego_state": ["EgoState"],
     "nuplan.common.actor_state.oriented_box": ["OrientedBox"],
     "nuplan.common.actor_state.scene_object": ["SceneObjectMetadata"],
-    "nuplan.common.actor_state.state_representation": ["StateSE2", "StateVector2D", "TimePoint"],
     "nuplan.common.actor_state.static_object": ["StaticObject"],
     "nuplan.common.actor_state.tracked_objects": ["TrackedObjects"],
     "nuplan.planning.simulation.observation.observation_type": ["DetectionsTracks"],
     "nuplan.planning.simulation.trajectory.trajectory_sampling": ["TrajectorySampling"],
+}
+_SLOTS = {
+    "nuplan.common.actor_state.state_representation": ["StateSE2", "StateVector2D", "TimePoint"],
 }
 _REDUCE = {
     "navsim.planning.simulation.planner.pdm_planner.observation.pdm_occupancy_map": [
@@ -87,8 +110,9 @@ _ENUMS = {
 
 def _make_classes() -> dict[tuple[str, str], Any]:
     table: dict[tuple[str, str], Any] = {}
-    for groups, base in ((_NEWOBJ, _Record), (_REDUCE, _Reduced), (_ENUMS, _Enum)):
-        for module, names in groups.items():
+    groups = ((_NEWOBJ, _Record), (_SLOTS, _SlotRecord), (_REDUCE, _Reduced), (_ENUMS, _Enum))
+    for group, base in groups:
+        for module, names in group.items():
             for name in names:
                 table[(module, name)] = type(name, (base,), {"__slots__": (), "__module__": "mojito.scoring.cache"})
     return table
@@ -289,33 +313,30 @@ def _box_corners_from_wkb(wkbs: list[bytes]) -> np.ndarray:
 # --------------------------------------------------------------------------------------------------------
 
 
-def _se2(s: Any) -> tuple[float, float, float]:
-    return float(s.x), float(s.y), float(s.heading)
-
-
 def _ego_rows(states: Any) -> tuple[list[tuple[float, ...]], list[int]]:
     """NAVSIM 11-float states (rear axle) and times (µs) of cached EgoStates, as rows for one numpy call."""
     rows, times = [], []
     cos, sin = math.cos, math.sin
     for ego in states:
-        fp = ego._car_footprint
-        dyn = ego._dynamic_car_state
-        if "rear_axle" in fp.__dict__:
-            ra = fp.rear_axle
-            x, y, h = float(ra.x), float(ra.y), float(ra.heading)
+        fp = ego["_car_footprint"]
+        dyn = ego["_dynamic_car_state"]
+        if "rear_axle" in fp:
+            ra = fp["rear_axle"][1]
+            x, y, h = float(ra["x"]), float(ra["y"]), float(ra["heading"])
         else:
-            c = fp._center
-            cx, cy, h = float(c.x), float(c.y), float(c.heading)
-            d = float(dyn._rear_axle_to_center_dist)
+            c = fp["_center"][1]
+            cx, cy, h = float(c["x"]), float(c["y"]), float(c["heading"])
+            d = float(dyn["_rear_axle_to_center_dist"])
             x, y = cx - d * cos(h), cy - d * sin(h)
-        v, a = dyn._rear_axle_velocity_2d, dyn._rear_axle_acceleration_2d
+        v, a = dyn["_rear_axle_velocity_2d"][1], dyn["_rear_axle_acceleration_2d"][1]
         rows.append(
             (
-                x, y, h, float(v._x), float(v._y), float(a._x), float(a._y), float(ego._tire_steering_angle),
-                float(dyn._tire_steering_rate), float(dyn._angular_velocity), float(dyn._angular_acceleration),
+                x, y, h, float(v["_x"]), float(v["_y"]), float(a["_x"]), float(a["_y"]),
+                float(ego["_tire_steering_angle"]), float(dyn["_tire_steering_rate"]),
+                float(dyn["_angular_velocity"]), float(dyn["_angular_acceleration"]),
             )
         )  # fmt: skip
-        times.append(int(ego._time_point.time_us))
+        times.append(int(ego["_time_point"][1]["time_us"]))
     return rows, times
 
 
@@ -350,7 +371,10 @@ class _Tracks:
 
 def _velocity_of(d: dict) -> tuple[float, float]:
     vel = d["_velocity"] if "_velocity" in d else d.get("velocity")
-    return (float(vel._x), float(vel._y)) if vel is not None else (0.0, 0.0)
+    if vel is None:
+        return 0.0, 0.0
+    v = vel[1]
+    return float(v["_x"]), float(v["_y"])
 
 
 class _Boxes:
@@ -368,11 +392,11 @@ class _Boxes:
 
     def add(self, k: int, track: int, d: dict, vel: tuple[float, float], wkb: Any) -> None:
         box = d["_box"]
-        c = box._center
+        c = box["_center"][1]
         self.step.append(k)
         self.track.append(track)
-        self.pose.append((float(c.x), float(c.y), float(c.heading)))
-        self.size.append((float(box._length), float(box._width)))
+        self.pose.append((float(c["x"]), float(c["y"]), float(c["heading"])))
+        self.size.append((float(box["_length"]), float(box["_width"])))
         self.vel.append(vel)
         self.wkb.append(wkb)
 
@@ -382,13 +406,13 @@ def _red_light_id(tok: str) -> str:
 
 
 def _scene_from_cache(cache: Any, source: str) -> ScoringScene:
-    d = cache.__dict__
+    d = cache
     version = "v2" if "timepoint" in d else "v1"
     (ego_row,), (t0,) = _ego_rows([d["ego_state"]])
     ego_state = np.array(ego_row, dtype=np.float64)
     pdm_states, pdm_times = _ego_states(d["trajectory"]._args[0])
 
-    obs = d["observation"].__dict__
+    obs = d["observation"]
     maps = obs["_occupancy_maps"]
     unique = obs["_unique_objects"]
 
@@ -400,20 +424,19 @@ def _scene_from_cache(cache: Any, source: str) -> ScoringScene:
     detections = obs.get("_detections_tracks")
     if detections is None:
         for token, obj in unique.items():
-            tracks.add(token, obj.__dict__, _velocity_of(obj.__dict__))
+            tracks.add(token, obj, _velocity_of(obj))
 
     # per-step boxes: v2 stores the detections (with poses/velocities); v1 only the occupancy polygons
     if detections is not None:
         index = tracks.index
         for k, det in enumerate(detections):
-            for obj in det.tracked_objects.tracked_objects:
-                od = obj.__dict__
-                tok = od["_metadata"].track_token
+            for od in det["tracked_objects"]["tracked_objects"]:
+                tok = od["_metadata"]["track_token"]
                 vel = _velocity_of(od)
                 i = index.get(tok)
                 if i is None:
                     i = tracks.add(tok, od, vel)
-                boxes.add(k, i, od, vel, od["_box"].__dict__.get("geometry"))
+                boxes.add(k, i, od, vel, od["_box"].get("geometry"))
         for k, (tokens, polys) in enumerate(obs["_occupancy_maps_tl"]):
             for tok, poly in zip(tokens, polys):
                 rl_step.append(k)
@@ -430,7 +453,7 @@ def _scene_from_cache(cache: Any, source: str) -> ScoringScene:
                     rl_ids.append(_red_light_id(tok))
                     rl_wkbs.append(poly)
                     continue
-                od = unique[tok].__dict__
+                od = unique[tok]
                 boxes.add(k, index[tok], od, _velocity_of(od), poly)
         num_steps = len(maps)
 
@@ -451,24 +474,25 @@ def _scene_from_cache(cache: Any, source: str) -> ScoringScene:
     dm_tokens, dm_layers, dm_polys = d["drivable_area_map"]._args[:3]
     map_polygons = _polygon_set(dm_polys)
     centerline = np.array(
-        [(float(s.x), float(s.y), float(s.heading)) for s in d["centerline"]._args[0]], dtype=np.float64
+        [(float(p["x"]), float(p["y"]), float(p["heading"])) for s in d["centerline"]._args[0] for p in (s[1],)],
+        dtype=np.float64,
     )
 
     extra: dict[str, Any] = {}
     if version == "v2":
         human = d.get("human_trajectory")
         if human is not None:
-            extra["human_trajectory"] = np.asarray(human.poses, dtype=np.float64)
-            sampling = human.__dict__.get("trajectory_sampling")
-            if sampling is not None and sampling.__dict__.get("interval_length") is not None:
-                extra["human_interval"] = float(sampling.interval_length)
+            extra["human_trajectory"] = np.asarray(human["poses"], dtype=np.float64)
+            sampling = human.get("trajectory_sampling")
+            if sampling is not None and sampling.get("interval_length") is not None:
+                extra["human_interval"] = float(sampling["interval_length"])
         past = d.get("past_human_trajectory")
         if past is not None:
             extra["past_states"], extra["past_times_us"] = _ego_states(past._args[0])
         st = d.get("scene_type")
         extra["scene_type"] = int(st.value) if st is not None else 0
         mp = d.get("map_parameters")
-        extra["map_name"] = str(mp.map_name) if mp is not None else ""
+        extra["map_name"] = str(mp["map_name"]) if mp is not None else ""
         log_name = str(d.get("log_name", ""))
     else:
         extra["scene_type"] = 0
@@ -520,7 +544,20 @@ def load_metric_cache(path: str | Path) -> ScoringScene:
 
     Raises `UnsafeCacheError` for a pickle naming any class a metric cache never holds, and ValueError
     for a truncated or malformed file (with the path and the reason)."""
-    path = Path(path)
+    import gc
+
+    # the cyclic collector stays paused through the conversion too: re-enabled after the unpickling, its
+    # first young-generation pass would walk every record of the cache just built (and find nothing)
+    was_enabled = gc.isenabled()
+    gc.disable()
+    try:
+        return _load(Path(path))
+    finally:
+        if was_enabled:
+            gc.enable()
+
+
+def _load(path: Path) -> ScoringScene:
     try:
         raw = lzma.decompress(path.read_bytes())
     except lzma.LZMAError as err:

@@ -99,12 +99,12 @@ class PolygonSet:
         self.poly_ring_start = np.ascontiguousarray(self.poly_ring_start, dtype=np.int64)
         if self.xy.ndim != 2 or self.xy.shape[1] != 2:
             raise ValueError(f"{name}.xy must be (V, 2), got {self.xy.shape}")
-        if not np.all(np.isfinite(self.xy)):
+        if not np.isfinite(self.xy).all():
             raise ValueError(f"{name}.xy holds non-finite coordinates")
         rs, ps = self.ring_start, self.poly_ring_start
-        if rs[0] != 0 or rs[-1] != len(self.xy) or np.any(np.diff(rs) < 3):
+        if rs[0] != 0 or rs[-1] != len(self.xy) or (_diff(rs) < 3).any():
             raise ValueError(f"{name}.ring_start must run from 0 to {len(self.xy)} with rings of >= 3 vertices")
-        if ps[0] != 0 or ps[-1] != len(rs) - 1 or np.any(np.diff(ps) < 1):
+        if ps[0] != 0 or ps[-1] != len(rs) - 1 or (_diff(ps) < 1).any():
             raise ValueError(f"{name}.poly_ring_start must run from 0 to {len(rs) - 1}, one ring or more each")
 
 
@@ -196,7 +196,7 @@ class ScoringScene:
         _shape(self.pdm_states, (None, 11), "pdm_states")
         if len(self.pdm_states) < 2 or len(self.pdm_times_us) != len(self.pdm_states):
             raise ValueError("pdm_states needs >= 2 states and one time per state")
-        if np.any(np.diff(self.pdm_times_us) <= 0):
+        if (_diff(self.pdm_times_us) <= 0).any():
             raise ValueError("pdm_times_us must increase strictly")
         a = len(self.track_tokens)
         self.track_tokens = [str(t) for t in self.track_tokens]
@@ -218,10 +218,10 @@ class ScoringScene:
                 raise ValueError(f"{name} must have one row per box ({m})")
         if m and (self.box_track.min() < 0 or self.box_track.max() >= a):
             raise ValueError("box_track indexes outside the track table")
-        if m and (self.box_step.min() < 0 or self.box_step.max() >= self.num_steps or np.any(np.diff(self.box_step) < 0)):
+        if m and (self.box_step.min() < 0 or self.box_step.max() >= self.num_steps or (_diff(self.box_step) < 0).any()):
             raise ValueError(f"box_step must be ascending within [0, {self.num_steps})")
         for name in ("ego_state", "pdm_states", "track_velocity", "box_corners", "box_pose"):
-            if not np.all(np.isfinite(getattr(self, name))):
+            if not np.isfinite(getattr(self, name)).all():
                 raise ValueError(f"{name} holds non-finite values")
         self.map_polygons.validate("map_polygons")
         self.map_layers = np.ascontiguousarray(self.map_layers, dtype=np.int8)
@@ -231,7 +231,7 @@ class ScoringScene:
         self.route_lane_ids = [str(t) for t in self.route_lane_ids]
         self.centerline = f64(self.centerline)
         _shape(self.centerline, (None, 3), "centerline")
-        if len(self.centerline) < 2 or not np.all(np.isfinite(self.centerline)):
+        if len(self.centerline) < 2 or not np.isfinite(self.centerline).all():
             raise ValueError("centerline needs at least 2 finite poses")
         self.red_light_step = np.ascontiguousarray(self.red_light_step, dtype=np.int32)
         self.red_light_ids = [str(t) for t in self.red_light_ids]
@@ -241,7 +241,7 @@ class ScoringScene:
         if self.human_trajectory is not None:
             self.human_trajectory = f64(self.human_trajectory)
             _shape(self.human_trajectory, (None, 3), "human_trajectory")
-            if not np.all(np.isfinite(self.human_trajectory)):
+            if not np.isfinite(self.human_trajectory).all():
                 raise ValueError("human_trajectory holds non-finite values")
         if (self.past_states is None) != (self.past_times_us is None):
             raise ValueError("past_states and past_times_us go together")
@@ -251,7 +251,7 @@ class ScoringScene:
             _shape(self.past_states, (None, 11), "past_states")
             if len(self.past_times_us) != len(self.past_states) or len(self.past_states) < 2:
                 raise ValueError("past_states needs >= 2 states and one time per state")
-            if not np.all(np.isfinite(self.past_states)) or np.any(np.diff(self.past_times_us) <= 0):
+            if not np.isfinite(self.past_states).all() or (_diff(self.past_times_us) <= 0).any():
                 raise ValueError("past_states must be finite with strictly increasing times")
 
     @classmethod
@@ -278,6 +278,11 @@ class ScoringScene:
             box_step=box_step, box_track=box_track, box_pose=box_pose, box_size=box_size,
             box_velocity=box_velocity, box_corners=box_corners(box_pose, box_size), **kwargs,
         )  # fmt: skip
+
+
+def _diff(a: np.ndarray) -> np.ndarray:
+    """np.diff of a 1-D array (the same subtraction, without np.diff's Python-level argument handling)."""
+    return a[1:] - a[:-1]
 
 
 def _shape(a: np.ndarray, shape: tuple, name: str) -> None:
