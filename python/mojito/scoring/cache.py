@@ -173,6 +173,49 @@ def _numpy_globals() -> dict[tuple[str, str], Any]:
     return table
 
 
+class _ReconstructedArray:
+    """Stand-in for numpy's `_reconstruct(ndarray, (0,), b'b')` + BUILD `(1, shape, dtype, fortran, data)`
+    (the object arrays of occupancy-map geometries). numpy's own `ndarray.__setstate__` trusts the state:
+    an object array whose shape disagrees with its list of objects crashes the process (seen fuzzing
+    real caches). Here the state is checked first, then kept as a plain list (object dtype, what the
+    conversion iterates) or a checked ndarray (numeric dtypes)."""
+
+    __slots__ = ("_value",)
+
+    def __init__(self, *args: Any) -> None:
+        self._value: Any = None
+
+    def __setstate__(self, state: Any) -> None:
+        if not (isinstance(state, tuple) and len(state) == 5):
+            raise UnsafeCacheError("a numpy array state is not (version, shape, dtype, fortran, data)")
+        _, shape, dtype, fortran, data = state
+        if not (isinstance(shape, tuple) and all(type(n) is int and n >= 0 for n in shape)):
+            raise UnsafeCacheError(f"a numpy array state has the shape {shape!r}")
+        if not isinstance(dtype, np.dtype) or type(fortran) is not bool:
+            raise UnsafeCacheError("a numpy array state has no dtype")
+        size = math.prod(shape)
+        if dtype.hasobject:
+            if dtype != np.dtype(object) or type(data) is not list or len(data) != size or len(shape) > 1:
+                raise UnsafeCacheError("an object array state does not hold one object per element")
+            self._value = data
+            return
+        if not isinstance(data, (bytes, bytearray)) or len(data) != size * dtype.itemsize:
+            raise UnsafeCacheError("a numpy array state does not hold its elements' bytes")
+        self._value = np.frombuffer(bytearray(data), dtype=dtype).reshape(shape, order="F" if fortran else "C")
+
+    def __iter__(self) -> Iterator[Any]:
+        return iter(self._value if self._value is not None else ())
+
+    def __len__(self) -> int:
+        return len(self._value) if self._value is not None else 0
+
+    def __array__(self, dtype: Any = None, copy: Any = None) -> np.ndarray:
+        return np.asarray(self._value if self._value is not None else [], dtype=dtype)
+
+    def __reduce__(self):  # never re-pickled
+        raise TypeError("cache records cannot be pickled")
+
+
 class _CacheUnpickler(pickle.Unpickler):
     _classes: dict[tuple[str, str], Any] = {}
 
@@ -189,6 +232,8 @@ def _init_unpickler() -> None:
     if not _CacheUnpickler._classes:
         table = _make_classes()
         table.update(_numpy_globals())
+        for core in ("numpy.core", "numpy._core"):  # (the submission reader keeps numpy's own)
+            table[(f"{core}.multiarray", "_reconstruct")] = _ReconstructedArray
         table[("shapely.io", "from_wkb")] = _from_wkb
         table[("shapely.wkb", "loads")] = _from_wkb
         table[("pathlib", "PosixPath")] = _posix_path
@@ -568,7 +613,10 @@ def _load(path: Path) -> ScoringScene:
         cache = _unpickle(raw)
     except UnsafeCacheError as err:
         raise UnsafeCacheError(f"{path}: {err}") from None
-    except (pickle.UnpicklingError, EOFError, TypeError, AttributeError, IndexError, ValueError) as err:
+    except (
+        pickle.UnpicklingError, EOFError, TypeError, AttributeError, IndexError, KeyError, ValueError,
+        OverflowError, MemoryError, RecursionError,
+    ) as err:  # fmt: skip
         raise ValueError(f"{path}: malformed metric cache pickle ({type(err).__name__}: {err})") from err
     if type(cache).__name__ != "MetricCache" or not isinstance(cache, _Record):
         raise ValueError(f"{path}: the pickle holds {type(cache).__name__}, not a MetricCache")
