@@ -186,6 +186,15 @@ class _ReconstructedArray:
         self._value: Any = None
 
     def __setstate__(self, state: Any) -> None:
+        if type(state) is tuple and len(state) == 5:  # fast path: a 1-D object array, what caches hold
+            _, shape, dtype, fortran, data = state
+            if (
+                type(shape) is tuple and len(shape) == 1 and type(data) is list and type(shape[0]) is int
+                and shape[0] == len(data) and type(fortran) is bool and isinstance(dtype, np.dtype)
+                and dtype.kind == "O"
+            ):  # fmt: skip
+                self._value = data
+                return
         if not (isinstance(state, tuple) and len(state) == 5):
             raise UnsafeCacheError("a numpy array state is not (version, shape, dtype, fortran, data)")
         _, shape, dtype, fortran, data = state
