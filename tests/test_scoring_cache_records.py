@@ -178,7 +178,11 @@ def raw_caches(vectors: Path) -> list[bytes]:
 
 
 @settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
-@given(which=st.integers(0, 1), cut=st.floats(0.0, 1.0), flips=st.lists(st.tuples(st.floats(0, 1), st.integers(1, 255)), max_size=4))
+@given(
+    which=st.integers(0, 1),
+    cut=st.floats(0.0, 1.0),
+    flips=st.lists(st.tuples(st.floats(0, 1), st.integers(1, 255)), max_size=4),
+)
 def test_fuzz_truncated_and_flipped_pickles(tmp_path_factory, raw_caches, which, cut, flips) -> None:
     raw = bytearray(raw_caches[which])
     for pos, x in flips:
