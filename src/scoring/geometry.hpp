@@ -323,11 +323,13 @@ inline double point_segment_distance(const Vec2& p, const Vec2& a, const Vec2& b
 class Polyline {
  public:
   Polyline() = default;
-  explicit Polyline(std::vector<Vec2> pts) : pts_(std::move(pts)) {
+  /// with_grid = false: no segment grid (cheaper to build; distance() then visits every segment, the same
+  /// minimum): for users that only project().
+  explicit Polyline(std::vector<Vec2> pts, bool with_grid = true) : pts_(std::move(pts)) {
     seg_len_.resize(pts_.empty() ? 0 : pts_.size() - 1);
     for (std::size_t i = 0; i + 1 < pts_.size(); ++i)
       seg_len_[i] = dist(pts_[i + 1], pts_[i]);
-    build_grid();
+    if (with_grid) build_grid();
   }
 
   /// Arc length of the nearest point (GEOS LengthIndexOfPoint::indexOfFromStart).

@@ -287,7 +287,8 @@ PreparedScene::PreparedScene(Scene scene, Version version, int index_cells, Inde
       if (intersects(ego.data(), 4, eb, sc.box_corners[i].data(), 4, box_aabb_[i]))
         track_removed_[sc.box_track[i]] = 1;
   }
-  centerline_ = Polyline(sc.centerline);
+  // v1 only projects onto the centerline (progress); the distance grid serves v2's lane keeping
+  centerline_ = Polyline(sc.centerline, version_ == Version::V2);
 
   // PDM-Closed reference, re-simulated from the initial state (pitfall 13)
   const auto query = query_times_us(sc.t0_us);
