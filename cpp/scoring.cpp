@@ -182,7 +182,7 @@ std::vector<std::int64_t> step_offsets(const Arr<std::int32_t>& step, int num_st
   return start;
 }
 
-std::shared_ptr<sc::PreparedScene> make_prepared(
+sc::Scene make_scene(
     int version, bool original, std::int64_t t0_us, const Arr<double>& ego, const Arr<double>& pdm_states,
     const Arr<std::int64_t>& pdm_times, const Arr<std::int8_t>& track_type, const Arr<bool>& track_is_agent,
     const Arr<double>& track_velocity, int num_steps, const Arr<std::int32_t>& box_step,
@@ -191,10 +191,8 @@ std::shared_ptr<sc::PreparedScene> make_prepared(
     const std::vector<std::string>& map_ids, const std::vector<std::string>& route_lane_ids,
     const Arr<double>& centerline, const Arr<double>& red_xy, const Arr<std::int64_t>& red_rings,
     const Arr<std::int64_t>& red_polys, const Arr<std::int32_t>& red_light_step, const Arr<double>& human_poses,
-    double human_interval, const Arr<double>& past_states, const Arr<std::int64_t>& past_times, int index_cells,
-    bool map_index) {
+    double human_interval, const Arr<double>& past_states, const Arr<std::int64_t>& past_times) {
   if (version != 1 && version != 2) throw py::value_error("version must be 1 or 2");
-  if (index_cells < 1 || index_cells > 1024) throw py::value_error("index_cells must be in [1, 1024]");
   sc::Scene s;
   s.version = version == 1 ? sc::Version::V1 : sc::Version::V2;
   s.original = original;
@@ -256,11 +254,59 @@ std::shared_ptr<sc::PreparedScene> make_prepared(
   s.past_states = states_of(past_states, "past_states");
   s.past_times_us = vec_of(past_times);
   if (s.past_times_us.size() != s.past_states.size()) throw py::value_error("past_states / past_times_us differ in length");
+  return s;
+}
+
+// the scene arguments of the PreparedScene constructor and of prepare_and_score, in the binding's order
+#define MOJITO_SCENE_PARAMS                                                                                        \
+  int version, bool original, std::int64_t t0_us, const Arr<double>&ego, const Arr<double>&pdm_states,              \
+      const Arr<std::int64_t>&pdm_times, const Arr<std::int8_t>&track_type, const Arr<bool>&track_is_agent,         \
+      const Arr<double>&track_velocity, int num_steps, const Arr<std::int32_t>&box_step,                           \
+      const Arr<std::int32_t>&box_track, const Arr<double>&box_corners, const Arr<double>&map_xy,                  \
+      const Arr<std::int64_t>&map_rings, const Arr<std::int64_t>&map_polys, const Arr<std::int8_t>&map_layer,      \
+      const std::vector<std::string>&map_ids, const std::vector<std::string>&route_lane_ids,                       \
+      const Arr<double>&centerline, const Arr<double>&red_xy, const Arr<std::int64_t>&red_rings,                   \
+      const Arr<std::int64_t>&red_polys, const Arr<std::int32_t>&red_light_step, const Arr<double>&human_poses,    \
+      double human_interval, const Arr<double>&past_states, const Arr<std::int64_t>&past_times
+#define MOJITO_SCENE_ARGS                                                                                           \
+  version, original, t0_us, ego, pdm_states, pdm_times, track_type, track_is_agent, track_velocity, num_steps,     \
+      box_step, box_track, box_corners, map_xy, map_rings, map_polys, map_layer, map_ids, route_lane_ids,          \
+      centerline, red_xy, red_rings, red_polys, red_light_step, human_poses, human_interval, past_states, past_times
+
+sc::PreparedScene::IndexRegion index_region(int index_cells, bool map_index) {
+  if (index_cells < 1 || index_cells > 1024) throw py::value_error("index_cells must be in [1, 1024]");
+  return map_index ? sc::PreparedScene::IndexRegion::kMap : sc::PreparedScene::IndexRegion::kNone;
+}
+
+std::shared_ptr<sc::PreparedScene> make_prepared(MOJITO_SCENE_PARAMS, int index_cells, bool map_index) {
+  sc::Scene s = make_scene(MOJITO_SCENE_ARGS);
+  const auto region = index_region(index_cells, map_index);
   const sc::Version v = s.version;
   py::gil_scoped_release release;
-  const auto region = map_index ? sc::PreparedScene::IndexRegion::kMap : sc::PreparedScene::IndexRegion::kNone;
   return std::make_shared<sc::PreparedScene>(std::move(s), v, index_cells, region);
 }
+
+std::vector<std::array<double, 3>> checked_poses(const Arr<double>& poses);
+
+/// A PreparedScene and the result dict of its first proposal (one map pass for the reference and the proposal).
+py::tuple prepare_and_score(MOJITO_SCENE_PARAMS, int index_cells, bool map_index, const Arr<double>& poses,
+                            double dt, bool full) {
+  sc::Scene s = make_scene(MOJITO_SCENE_ARGS);
+  const auto region = index_region(index_cells, map_index);
+  if (!(dt > 0.0)) throw py::value_error("interval must be positive");
+  const auto p = checked_poses(poses);
+  const sc::Version v = s.version;
+  std::shared_ptr<sc::PreparedScene> prepared;
+  sc::Result r;
+  {
+    py::gil_scoped_release release;
+    prepared = std::make_shared<sc::PreparedScene>(std::move(s), v, index_cells, region, p, dt, r);
+  }
+  return py::make_tuple(std::move(prepared), result_dict(r, full));
+}
+
+#undef MOJITO_SCENE_ARGS
+#undef MOJITO_SCENE_PARAMS
 
 std::vector<std::array<double, 3>> checked_poses(const Arr<double>& poses) {
   checked(poses, {-1, 3}, "trajectory");
@@ -325,6 +371,10 @@ void scoring(py::module_& m) {
       .def_property_readonly(
           "pdm_metrics", [](const sc::PreparedScene& s) { return metrics_dict(s.pdm_metrics()); },
           "PDM-Closed's NC, DAC, DDC, TLC and raw progress (the metrics of its EP normalisation)");
+
+  m.def("prepare_and_score", &prepare_and_score,
+        "PreparedScene(...scene arguments, index_cells, map_index) and its score(poses, interval, full), as "
+        "(prepared, result dict); the reference and the first proposal share one pass over the map");
 
   m.def(
       "score_scenes",

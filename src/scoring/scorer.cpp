@@ -266,8 +266,50 @@ double extended_comfort(const Trajectory& now, const Trajectory& prev, double dt
 // prepared scene
 // ------------------------------------------------------------------------------------------------------
 
+/// Per state of a proposal: the ego-area flags of §5.1 from its corners and centre.
+struct PreparedScene::AreaFlags {
+  const std::uint8_t *multiple, *nondrivable, *oncoming, *centre_in_inter;
+};
+
+struct PreparedScene::EgoAreas {
+  std::vector<std::uint8_t> multiple, nondrivable, oncoming, centre_in_inter;
+  void reset(std::size_t n) {
+    multiple.assign(n, 0), nondrivable.assign(n, 0), oncoming.assign(n, 0), centre_in_inter.assign(n, 0);
+  }
+  /// The flags of the states from `first` on.
+  AreaFlags part(std::size_t first) const {
+    return {multiple.data() + first, nondrivable.data() + first, oncoming.data() + first, centre_in_inter.data() + first};
+  }
+};
+
 PreparedScene::PreparedScene(Scene scene, Version version, int index_cells, IndexRegion region)
     : scene_(std::move(scene)), version_(version) {
+  init(index_cells, region);
+  pdm_metrics_ = evaluate(pdm_sim_, false, kMultipliers);
+  if (has_human_) human_metrics_ = evaluate(human_sim_, false, kMultipliers | kTtc | kLaneKeeping);
+}
+
+PreparedScene::PreparedScene(Scene scene, Version version, int index_cells, IndexRegion region,
+                             const std::vector<std::array<double, 3>>& poses, double dt, Result& first)
+    : scene_(std::move(scene)), version_(version) {
+  if (poses.empty()) throw std::invalid_argument("trajectory has no poses");
+  init(index_cells, region);
+  Trajectory states = simulate_poses(poses, dt);
+  // the reference's and the proposal's states in one list: one map pass gives both their ego-area flags
+  const std::size_t np = pdm_sim_.size(), na = states.size();
+  std::vector<std::array<Vec2, 5>> coords(np + na);
+  std::vector<AABB> boxes(np + na);
+  ego_geometry(pdm_sim_, coords.data(), boxes.data());
+  ego_geometry(states, coords.data() + np, boxes.data() + np);
+  EgoAreas all;
+  areas(coords, all);
+  pdm_metrics_ = evaluate_rules(pdm_sim_, coords.data(), boxes.data(), all.part(0), false, kMultipliers);
+  if (has_human_) human_metrics_ = evaluate(human_sim_, false, kMultipliers | kTtc | kLaneKeeping);
+  const ProposalMetrics a = evaluate_rules(states, coords.data() + np, boxes.data() + np, all.part(np), true, kAll);
+  first = finish(std::move(states), a);
+}
+
+void PreparedScene::init(int index_cells, IndexRegion region) {
   const Scene& sc = scene_;
   if (sc.num_steps < kNumSteps) throw std::invalid_argument("scene needs at least 41 observation steps");
   if (static_cast<int>(sc.step_box_start.size()) != sc.num_steps + 1 ||
@@ -313,9 +355,6 @@ PreparedScene::PreparedScene(Scene scene, Version version, int index_cells, Inde
   }
   const int comfort_n = kNumSteps + (version_ == Version::V2 ? static_cast<int>(history_.size()) : 0);
   if (comfort_n >= 8) kernels_ = comfort_kernels(comfort_n, version_);
-  pdm_metrics_ = evaluate(pdm_sim_, false, kMultipliers);
-
-  if (has_human_) human_metrics_ = evaluate(human_sim_, false, kMultipliers | kTtc | kLaneKeeping);
 }
 
 void PreparedScene::build_index(int index_cells) {
@@ -446,13 +485,11 @@ bool PreparedScene::in_intersection(const Vec2& p) const {
   return false;
 }
 
-/// Per state of a proposal: the ego-area flags of §5.1 from its corners and centre.
-struct PreparedScene::EgoAreas {
-  std::vector<std::uint8_t> multiple, nondrivable, oncoming, centre_in_inter;
-  void reset(std::size_t n) {
-    multiple.assign(n, 0), nondrivable.assign(n, 0), oncoming.assign(n, 0), centre_in_inter.assign(n, 0);
-  }
-};
+/// The ego-area flags of every state: by the map grid, or by one pass over the map polygons.
+void PreparedScene::areas(const std::vector<std::array<Vec2, 5>>& coords, EgoAreas& out) const {
+  if (grid_nx_ > 0) areas_by_grid(coords, out);
+  else areas_by_polygon(coords, out);
+}
 
 void PreparedScene::areas_by_grid(const std::vector<std::array<Vec2, 5>>& coords, EgoAreas& out) const {
   const Scene& sc = scene_;
@@ -606,25 +643,34 @@ void PreparedScene::areas_by_polygon(const std::vector<std::array<Vec2, 5>>& coo
   }
 }
 
+void PreparedScene::ego_geometry(const Trajectory& states, std::array<Vec2, 5>* coords, AABB* boxes) {
+  for (std::size_t k = 0; k < states.size(); ++k) {
+    coords[k] = ego_coords(states[k]);
+    boxes[k] = box_of(coords[k].data(), 4);
+  }
+}
+
 ProposalMetrics PreparedScene::evaluate(const Trajectory& states, bool history, unsigned needs) const {
+  const std::size_t n = states.size();
+  std::vector<std::array<Vec2, 5>> coords(n);
+  std::vector<AABB> ego_box(n);
+  ego_geometry(states, coords.data(), ego_box.data());
+  // --- ego areas (§5.1)
+  EgoAreas flags;
+  areas(coords, flags);
+  return evaluate_rules(states, coords.data(), ego_box.data(), flags.part(0), history, needs);
+}
+
+ProposalMetrics PreparedScene::evaluate_rules(const Trajectory& states, const std::array<Vec2, 5>* coords,
+                                              const AABB* ego_box, const AreaFlags& areas, bool history,
+                                              unsigned needs) const {
   const Scene& sc = scene_;
   const int n = static_cast<int>(states.size());
   ProposalMetrics m;
-  std::vector<std::array<Vec2, 5>> coords(n);
-  std::vector<AABB> ego_box(n);
-  for (int k = 0; k < n; ++k) {
-    coords[k] = ego_coords(states[k]);
-    ego_box[k] = box_of(coords[k].data(), 4);
-  }
-
-  // --- ego areas (§5.1)
-  EgoAreas areas;
-  if (grid_nx_ > 0) areas_by_grid(coords, areas);
-  else areas_by_polygon(coords, areas);
-  const std::vector<std::uint8_t>& multiple = areas.multiple;
-  const std::vector<std::uint8_t>& nondrivable = areas.nondrivable;
-  const std::vector<std::uint8_t>& oncoming = areas.oncoming;
-  const std::vector<std::uint8_t>& centre_in_inter = areas.centre_in_inter;
+  const std::uint8_t* multiple = areas.multiple;
+  const std::uint8_t* nondrivable = areas.nondrivable;
+  const std::uint8_t* oncoming = areas.oncoming;
+  const std::uint8_t* centre_in_inter = areas.centre_in_inter;
 
   // --- NC (§5.2)
   {
@@ -764,16 +810,25 @@ ProposalMetrics PreparedScene::evaluate(const Trajectory& states, bool history, 
   return m;
 }
 
-Result PreparedScene::score(const std::vector<std::array<double, 3>>& poses, double dt) const {
-  if (poses.empty()) throw std::invalid_argument("trajectory has no poses");
+Trajectory PreparedScene::simulate_poses(const std::vector<std::array<double, 3>>& poses, double dt) const {
   const Scene& sc = scene_;
   std::vector<State> knots;
   std::vector<std::int64_t> knot_us;
   reference_knots(sc.ego, sc.t0_us, poses, dt, knots, knot_us);
+  return simulate(interpolate_states(knots, knot_us, query_times_us(sc.t0_us)), sc.ego);
+}
+
+Result PreparedScene::score(const std::vector<std::array<double, 3>>& poses, double dt) const {
+  if (poses.empty()) throw std::invalid_argument("trajectory has no poses");
+  Trajectory states = simulate_poses(poses, dt);
+  const ProposalMetrics a = evaluate(states, true);
+  return finish(std::move(states), a);
+}
+
+Result PreparedScene::finish(Trajectory states, const ProposalMetrics& a) const {
   Result r;
   r.version = version_;
-  r.states = simulate(interpolate_states(knots, knot_us, query_times_us(sc.t0_us)), sc.ego);
-  const ProposalMetrics a = evaluate(r.states, true);
+  r.states = std::move(states);
   r.raw = a;
   r.progress_raw = a.progress_raw;
   r.pdm_progress_raw = pdm_metrics_.progress_raw;

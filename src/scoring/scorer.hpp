@@ -129,6 +129,12 @@ class PreparedScene {
   /// without an edge test but take longer to build); unused for kNone.
   PreparedScene(Scene scene, Version version, int index_cells = 64, IndexRegion region = IndexRegion::kMap);
 
+  /// The same scene, and its first proposal scored on the way: `first` = score(poses, dt) exactly. The
+  /// PDM-Closed reference is simulated and scored as by the constructor above; the reference and the proposal
+  /// share one pass over the map polygons (the ego-area flags of each state depend only on that state).
+  PreparedScene(Scene scene, Version version, int index_cells, IndexRegion region,
+                const std::vector<std::array<double, 3>>& poses, double dt, Result& first);
+
   /// Scores one trajectory (T poses (x, y, heading), interval dt seconds, ego rear-axle frame).
   Result score(const std::vector<std::array<double, 3>>& poses, double dt) const;
 
@@ -147,9 +153,19 @@ class PreparedScene {
   ProposalMetrics evaluate(const Trajectory& states, bool history, unsigned needs = kAll) const;
 
  private:
+  struct EgoAreas;
+  struct AreaFlags;  // a view of one trajectory's part of EgoAreas
+  /// Everything but the reference's metrics (shared by both constructors).
+  void init(int index_cells, IndexRegion region);
+  Trajectory simulate_poses(const std::vector<std::array<double, 3>>& poses, double dt) const;
+  Result finish(Trajectory states, const ProposalMetrics& a) const;
+  /// Ego corners and centre of every state, and the corners' box.
+  static void ego_geometry(const Trajectory& states, std::array<Vec2, 5>* coords, AABB* boxes);
+  void areas(const std::vector<std::array<Vec2, 5>>& coords, EgoAreas& out) const;
+  ProposalMetrics evaluate_rules(const Trajectory& states, const std::array<Vec2, 5>* coords, const AABB* ego_box,
+                                 const AreaFlags& areas, bool history, unsigned needs) const;
   void build_index(int cells);
   void point_hits(const Vec2& p, std::vector<int>& hits) const;
-  struct EgoAreas;
   void areas_by_grid(const std::vector<std::array<Vec2, 5>>& coords, EgoAreas& out) const;
   void areas_by_polygon(const std::vector<std::array<Vec2, 5>>& coords, EgoAreas& out) const;
   bool in_intersection(const Vec2& p) const;

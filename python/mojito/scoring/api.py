@@ -61,6 +61,13 @@ def prepare(scene: ScoringScene, version: str | None = None, *, dense_index: boo
     key = (v, dense_index)
     if key in cache:
         return cache[key]
+    prepared = _core.PreparedScene(*_scene_args(scene, v, dense_index))
+    cache[key] = prepared
+    return prepared
+
+
+def _scene_args(scene: ScoringScene, v: int, dense_index: bool) -> tuple:
+    """The arguments of `_core.PreparedScene` (and the first ones of `_core.prepare_and_score`)."""
     if any("red_light" in t for t in scene.track_tokens):  # NAVSIM would skip such tracks entirely
         raise ValueError("track tokens containing 'red_light' are reserved for red-light polygons")
     past = scene.past_states if scene.past_states is not None else _NO_PAST
@@ -70,7 +77,7 @@ def prepare(scene: ScoringScene, version: str | None = None, *, dense_index: boo
     # the arrays go as they are (validated, contiguous, typed by ScoringScene); per-step offsets and route
     # flags are computed in C++
     # positional (the binding's order): keyword arguments would cost a str lookup per argument
-    prepared = _core.PreparedScene(
+    return (
         v, scene.scene_type == 0, int(scene.timepoint_us), scene.ego_state,
         scene.pdm_states, scene.pdm_times_us,
         scene.track_types, scene.track_is_agent,
@@ -82,8 +89,6 @@ def prepare(scene: ScoringScene, version: str | None = None, *, dense_index: boo
         scene.red_light_step, human, float(scene.human_interval),
         past, past_t, INDEX_CELLS_DENSE, dense_index,
     )  # fmt: skip
-    cache[key] = prepared
-    return prepared
 
 
 def _check_trajectory(trajectory) -> np.ndarray:
@@ -113,10 +118,18 @@ def pdm_score(
     `previous=(scene_prev, trajectory_prev)` (v2): the frame 0.5 s earlier of the same log; adds
     `two_frame_extended_comfort` and `epdms`. `details=True` adds diagnostics under "debug"."""
     traj = _check_trajectory(trajectory)
-    prepared = prepare(scene, version)
-    v = 1 if (version or scene.version) == "v1" else 2
+    v = _version(scene, version)
     # the diagnostics and simulated states only where they are read (details, extended comfort)
-    raw = prepared.score(traj, interval, details or previous is not None)
+    full = details or previous is not None
+    cache = scene.__dict__.setdefault("_prepared", {})
+    prepared = cache.get((v, False))
+    if prepared is None:
+        # a fresh scene: prepared (PDM-Closed simulated and scored) and scored in one call, the reference and
+        # the proposal sharing one pass over the map polygons; the same results as prepare() then score()
+        prepared, raw = _core.prepare_and_score(*_scene_args(scene, v, False), traj, interval, full)
+        cache[(v, False)] = prepared
+    else:
+        raw = prepared.score(traj, interval, full)
     out: dict = _columns(raw, v)
     if previous is not None:
         if v != 2:
