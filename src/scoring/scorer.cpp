@@ -533,9 +533,14 @@ void PreparedScene::areas_by_grid(const std::vector<std::array<Vec2, 5>>& coords
 }
 
 /// The same flags without an index: each map polygon that some rule reads is visited once, its edges walked
-/// once for all the query points in its box. A point's strict containment is decided from edge_crossing over
-/// the edges whose closed y-range holds the point (every other edge gives 0 for it: the same ring crossing
-/// count and boundary test as PolygonView::locate), so the answers equal point_hits'.
+/// once for all the query points in its box that the flags still need. A point's strict containment is decided
+/// from edge_crossing over the edges whose closed y-range holds the point (every other edge gives 0 for it: the
+/// same ring crossing count and boundary test as PolygonView::locate), so the answers equal point_hits'.
+///
+/// Every flag only ever turns on, so a point stops being tested once its flags are settled: a corner once it
+/// is known in a drivable polygon and its state has a lane holding all four corners (then `multiple` is false
+/// whatever the other lanes), a centre once it is known on route (and, v2, in an intersection; v1 reads no
+/// centre_in_inter). Settled points leave the sorted list in batches.
 void PreparedScene::areas_by_polygon(const std::vector<std::array<Vec2, 5>>& coords, EgoAreas& out) const {
   const Scene& sc = scene_;
   const int n = static_cast<int>(coords.size());
@@ -543,39 +548,50 @@ void PreparedScene::areas_by_polygon(const std::vector<std::array<Vec2, 5>>& coo
   out.reset(coords.size());
   struct Point {
     double y, x;
-    int id;
-    unsigned kind;  // 1 corner, 2 centre
+    int id, k;  // id 5k + c
   };
   std::vector<Point> order(static_cast<std::size_t>(q));  // by y (then id)
   for (int k = 0; k < n; ++k)
-    for (int c = 0; c < 5; ++c) order[5 * k + c] = {coords[k][c].y, coords[k][c].x, 5 * k + c, c == 4 ? 2u : 1u};
+    for (int c = 0; c < 5; ++c) order[5 * k + c] = {coords[k][c].y, coords[k][c].x, 5 * k + c, k};
   std::sort(order.begin(), order.end(), [](const Point& a, const Point& b) { return a.y < b.y || (a.y == b.y && a.id < b.id); });
   // the closed box of all the points: a polygon whose box misses it holds none of them
   double all_x0 = std::numeric_limits<double>::infinity(), all_x1 = -all_x0;
   for (const Point& pt : order) all_x0 = std::min(all_x0, pt.x), all_x1 = std::max(all_x1, pt.x);
   const double all_y0 = q > 0 ? order.front().y : 0.0, all_y1 = q > 0 ? order.back().y : 0.0;
+  const bool need_inter = version_ == Version::V2;  // centre_in_inter: v2's DDC and LK only
   std::vector<std::uint8_t> corner_drivable(static_cast<std::size_t>(q), 0), on_route(n, 0), distinct(n, 0), all4(n, 0);
   std::vector<std::uint8_t> lane_corners(n, 0);
+  std::uint8_t* const centre_inter = out.centre_in_inter.data();
+  const auto settled = [&](const Point& pt) {
+    if (pt.id - 5 * pt.k < 4) return corner_drivable[pt.id] && all4[pt.k];
+    return on_route[pt.k] && (!need_inter || centre_inter[pt.k]);
+  };
+  int newly_settled = 0;        // flags turned on since the list was last compacted
   std::vector<int> cand;        // candidate point ids of one polygon, by y
   std::vector<Vec2> pts;        // their coordinates
+  std::vector<int> touched;     // states with a corner in the current lane
   std::vector<std::uint8_t> state;  // bit 0: ring parity, bit 1: on a boundary, bit 2: inside exterior, bit 3: in a hole
   cand.reserve(static_cast<std::size_t>(q)), pts.reserve(static_cast<std::size_t>(q)), state.reserve(static_cast<std::size_t>(q));
   const auto y_less = [](const Point& e, double y) { return e.y < y; };
   std::vector<std::size_t> bucket_start;  // first point of each y bucket (or of a later one)
-  for (std::size_t p = 0; p < map_index_.size(); ++p) {
+  for (std::size_t p = 0; p < map_index_.size() && !order.empty(); ++p) {
     const int l = sc.map_layer[p];
     const bool lane = l == layer::LANE || l == layer::LANE_CONNECTOR;
     const bool drivable = l == layer::ROADBLOCK || l == layer::INTERSECTION || l == layer::DRIVABLE_AREA || l == layer::CARPARK_AREA;
-    const unsigned wanted = ((lane || drivable) ? 1u : 0u) | ((sc.map_on_route[p] || l == layer::INTERSECTION) ? 2u : 0u);
-    if (wanted == 0) continue;
+    const bool route = sc.map_on_route[p] != 0, inter = need_inter && l == layer::INTERSECTION;
+    if (!(lane || drivable || route || inter)) continue;
     const PolygonView& v = map_index_[p].view();
     const AABB& box = v.box;
-    if (q == 0 || box.max_x < all_x0 || box.min_x > all_x1 || box.max_y < all_y0 || box.min_y > all_y1) continue;
-    // the points in the closed box, in y order
+    if (box.max_x < all_x0 || box.min_x > all_x1 || box.max_y < all_y0 || box.min_y > all_y1) continue;
+    // the points in the closed box whose flags this polygon can still change, in y order
     cand.clear(), pts.clear();
     double min_x = std::numeric_limits<double>::infinity();
     for (auto it = std::lower_bound(order.begin(), order.end(), box.min_y, y_less); it != order.end() && it->y <= box.max_y; ++it) {
-      if (!(it->kind & wanted) || !(it->x >= box.min_x && it->x <= box.max_x)) continue;
+      if (!(it->x >= box.min_x && it->x <= box.max_x)) continue;
+      const bool needed = it->id - 5 * it->k < 4
+                              ? (lane ? !all4[it->k] : drivable && !corner_drivable[it->id])
+                              : (route && !on_route[it->k]) || (inter && !centre_inter[it->k]);
+      if (!needed) continue;
       cand.push_back(it->id), pts.push_back({it->x, it->y});
       min_x = std::min(min_x, it->x);
     }
@@ -614,25 +630,27 @@ void PreparedScene::areas_by_polygon(const std::vector<std::array<Vec2, 5>>& coo
         if (st & 1) st = static_cast<std::uint8_t>((st & ~1) | bit);
       }
     }
-    bool lane_hit = false;
+    touched.clear();
     for (std::size_t j = 0; j < m; ++j) {
       if ((state[j] & 0xE) != 4) continue;  // strictly inside: inside the exterior, on no boundary, in no hole
-      const int id = cand[j], k = id / 5, c = id % 5;
+      const int id = cand[j], k = id / 5, c = id - 5 * k;
       if (c == 4) {
-        on_route[k] |= sc.map_on_route[p];
-        if (l == layer::INTERSECTION) out.centre_in_inter[k] = 1;
-      } else {
-        if (drivable) corner_drivable[id] = 1;
-        if (lane) ++lane_corners[k], lane_hit = true;
+        if (route && !on_route[k]) on_route[k] = 1, ++newly_settled;
+        if (inter && !centre_inter[k]) centre_inter[k] = 1, ++newly_settled;
+      } else if (lane) {
+        if (lane_corners[k]++ == 0) touched.push_back(k);
+      } else if (!corner_drivable[id]) {
+        corner_drivable[id] = 1, ++newly_settled;
       }
     }
-    if (lane_hit) {
-      for (int k = 0; k < n; ++k) {
-        if (lane_corners[k] == 0) continue;
-        distinct[k] = static_cast<std::uint8_t>(std::min(distinct[k] + 1, 2));
-        if (lane_corners[k] == 4) all4[k] = 1;
-        lane_corners[k] = 0;
-      }
+    for (int k : touched) {
+      distinct[k] = static_cast<std::uint8_t>(std::min(distinct[k] + 1, 2));
+      if (lane_corners[k] == 4) all4[k] = 1, ++newly_settled;
+      lane_corners[k] = 0;
+    }
+    if (newly_settled >= 16) {  // drop the settled points (the order of the others is kept)
+      order.erase(std::remove_if(order.begin(), order.end(), settled), order.end());
+      newly_settled = 0;
     }
   }
   for (int k = 0; k < n; ++k) {
