@@ -329,22 +329,50 @@ class Polyline {
     seg_len_.resize(pts_.empty() ? 0 : pts_.size() - 1);
     for (std::size_t i = 0; i + 1 < pts_.size(); ++i)
       seg_len_[i] = dist(pts_[i + 1], pts_[i]);
+    // arc length at each segment's start: the running sum of the sequential scan, value for value
+    start_.resize(seg_len_.size());
+    double start = 0.0;
+    for (std::size_t i = 0; i < seg_len_.size(); ++i) start_[i] = start, start += seg_len_[i];
+    chunk_box_.resize((seg_len_.size() + kChunk - 1) / kChunk);
+    for (std::size_t i = 0; i < seg_len_.size(); ++i) {
+      chunk_box_[i / kChunk].expand(pts_[i]);
+      chunk_box_[i / kChunk].expand(pts_[i + 1]);
+    }
     if (with_grid) build_grid();
   }
 
-  /// Arc length of the nearest point (GEOS LengthIndexOfPoint::indexOfFromStart).
+  /// Arc length of the nearest point (GEOS LengthIndexOfPoint::indexOfFromStart: the first segment at the
+  /// least distance). Chunks of kChunk segments whose box is clearly farther than some vertex (or than the
+  /// nearest segment so far) are skipped: their segments' distances exceed the least one, so the first
+  /// segment attaining it, and the result, are those of the scan over every segment.
   double project(const Vec2& p) const {
+    const std::size_t ns = seg_len_.size(), nc = chunk_box_.size();
+    // bound2: a squared distance that the least segment distance cannot exceed (a chunk's first vertex)
+    double bound2 = std::numeric_limits<double>::infinity();
+    for (std::size_t c = 0; c < nc; ++c) {
+      const Vec2& v = pts_[c * kChunk];
+      const double dx = v.x - p.x, dy = v.y - p.y;
+      bound2 = std::min(bound2, dx * dx + dy * dy);
+    }
     double min_dist = std::numeric_limits<double>::infinity();
-    double best = 0.0, start = 0.0;
-    for (std::size_t i = 0; i < seg_len_.size(); ++i) {
-      const Vec2& a = pts_[i];
-      const Vec2& b = pts_[i + 1];
-      const double d = point_segment_distance(p, a, b);
-      if (d < min_dist) {
-        min_dist = d;
-        best = start + nearest_measure(p, a, b, seg_len_[i]);
+    double best = 0.0;
+    for (std::size_t c = 0; c < nc; ++c) {
+      const AABB& b = chunk_box_[c];
+      const double dx = std::max(std::max(b.min_x - p.x, p.x - b.max_x), 0.0);
+      const double dy = std::max(std::max(b.min_y - p.y, p.y - b.max_y), 0.0);
+      // a wide relative margin (1e-8) over the rounding of these squares and of the segment distances
+      const double lim2 = std::min(bound2, min_dist * min_dist) * (1.0 + 1e-8);
+      if (dx * dx + dy * dy > lim2) continue;
+      const std::size_t end = std::min(ns, (c + 1) * kChunk);
+      for (std::size_t i = c * kChunk; i < end; ++i) {
+        const Vec2& a = pts_[i];
+        const Vec2& b2 = pts_[i + 1];
+        const double d = point_segment_distance(p, a, b2);
+        if (d < min_dist) {
+          min_dist = d;
+          best = start_[i] + nearest_measure(p, a, b2, seg_len_[i]);
+        }
       }
-      start += seg_len_[i];
     }
     return best;
   }
@@ -431,8 +459,11 @@ class Polyline {
       for_each_cell(i, [&](std::size_t c) { cell_items_[fill[c]++] = static_cast<std::uint32_t>(i); });
   }
 
+  static constexpr std::size_t kChunk = 16;  // segments per chunk box (project)
   std::vector<Vec2> pts_;
   std::vector<double> seg_len_;
+  std::vector<double> start_;     // arc length at each segment's start
+  std::vector<AABB> chunk_box_;   // box of segments [kChunk c, kChunk (c + 1))
   double gx0_ = 0, gy0_ = 0, cell_ = 1;
   int nx_ = 0, ny_ = 0;
   std::vector<std::size_t> cell_start_;
