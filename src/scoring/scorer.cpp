@@ -285,8 +285,7 @@ struct PreparedScene::EgoAreas {
 PreparedScene::PreparedScene(Scene scene, Version version, int index_cells, IndexRegion region)
     : scene_(std::move(scene)), version_(version) {
   init(index_cells, region);
-  pdm_metrics_ = evaluate(pdm_sim_, false, kMultipliers);
-  if (has_human_) human_metrics_ = evaluate(human_sim_, false, kMultipliers | kTtc | kLaneKeeping);
+  evaluate_references(nullptr, nullptr);
 }
 
 PreparedScene::PreparedScene(Scene scene, Version version, int index_cells, IndexRegion region,
@@ -295,18 +294,31 @@ PreparedScene::PreparedScene(Scene scene, Version version, int index_cells, Inde
   if (poses.empty()) throw std::invalid_argument("trajectory has no poses");
   init(index_cells, region);
   Trajectory states = simulate_poses(poses, dt);
-  // the reference's and the proposal's states in one list: one map pass gives both their ego-area flags
-  const std::size_t np = pdm_sim_.size(), na = states.size();
-  std::vector<std::array<Vec2, 5>> coords(np + na);
-  std::vector<AABB> boxes(np + na);
+  ProposalMetrics a;
+  evaluate_references(&states, &a);
+  first = finish(std::move(states), a);
+}
+
+void PreparedScene::evaluate_references(const Trajectory* proposal, ProposalMetrics* proposal_metrics) {
+  // the states of the reference, the human (v2) and the proposal (if any) in one list: one map pass gives
+  // all their ego-area flags (a state's flags depend on that state only)
+  const std::size_t np = pdm_sim_.size(), nh = has_human_ ? human_sim_.size() : 0;
+  const std::size_t na = proposal ? proposal->size() : 0;
+  std::vector<std::array<Vec2, 5>> coords(np + nh + na);
+  std::vector<AABB> boxes(np + nh + na);
   ego_geometry(pdm_sim_, coords.data(), boxes.data());
-  ego_geometry(states, coords.data() + np, boxes.data() + np);
+  if (nh > 0) ego_geometry(human_sim_, coords.data() + np, boxes.data() + np);
+  if (na > 0) ego_geometry(*proposal, coords.data() + np + nh, boxes.data() + np + nh);
   EgoAreas all;
   areas(coords, all);
+  // the reference needs NC, DAC, DDC, TLC and progress; the human of the v2 filter everything but comfort
   pdm_metrics_ = evaluate_rules(pdm_sim_, coords.data(), boxes.data(), all.part(0), false, kMultipliers);
-  if (has_human_) human_metrics_ = evaluate(human_sim_, false, kMultipliers | kTtc | kLaneKeeping);
-  const ProposalMetrics a = evaluate_rules(states, coords.data() + np, boxes.data() + np, all.part(np), true, kAll);
-  first = finish(std::move(states), a);
+  if (has_human_)
+    human_metrics_ = evaluate_rules(human_sim_, coords.data() + np, boxes.data() + np, all.part(np), false,
+                                    kMultipliers | kTtc | kLaneKeeping);
+  if (proposal)
+    *proposal_metrics = evaluate_rules(*proposal, coords.data() + np + nh, boxes.data() + np + nh,
+                                       all.part(np + nh), true, kAll);
 }
 
 void PreparedScene::init(int index_cells, IndexRegion region) {

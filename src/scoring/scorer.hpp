@@ -157,6 +157,8 @@ class PreparedScene {
   struct AreaFlags;  // a view of one trajectory's part of EgoAreas
   /// Everything but the reference's metrics (shared by both constructors).
   void init(int index_cells, IndexRegion region);
+  /// The reference's (and human's) metrics, and those of `proposal` if given, from one map pass.
+  void evaluate_references(const Trajectory* proposal, ProposalMetrics* proposal_metrics);
   Trajectory simulate_poses(const std::vector<std::array<double, 3>>& poses, double dt) const;
   Result finish(Trajectory states, const ProposalMetrics& a) const;
   /// Ego corners and centre of every state, and the corners' box.
