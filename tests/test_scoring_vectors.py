@@ -121,3 +121,25 @@ def test_v2_extended_comfort_pair(case_id: str) -> None:
 def test_every_family_is_covered() -> None:
     assert len(CASES) == 48 and len(EC_NOW) == 6
     assert {c["family"] for c in CASES} >= {"red_light", "human_fail", "heading_wrap", "carpark", "intersection"}
+
+
+@pytest.mark.parametrize("version", ["v1", "v2"])
+def test_first_call_equals_prepare_then_score(version: str) -> None:
+    """pdm_score on a fresh scene prepares and scores in one call (one map pass for the PDM-Closed reference,
+    the human and the proposal): bit for bit what prepare() followed by score() gives, for every case."""
+    rng = np.random.default_rng(5)
+    for case in CASES:
+        scene = load_metric_cache(shared_dir() / "navsim_vectors" / case["files"][version])
+        base = np.asarray(case["trajectory"]["poses"])
+        traj = base + rng.normal(scale=[0.5, 0.3, 0.03], size=base.shape).cumsum(axis=0)
+        first = pdm_score(scene, traj, details=True)  # the fresh-scene path
+        prepared = scene.__dict__["_prepared"][(1 if version == "v1" else 2, False)]
+        again = prepared.score(np.ascontiguousarray(traj), 0.5, True)  # the prepared-scene path
+        scene.__dict__.pop("_prepared")
+        separate = prepare(scene).score(np.ascontiguousarray(traj), 0.5, True)
+        for key, want in separate.items():
+            for got in (first.get(key, first["debug"].get(key)), again[key]):
+                if isinstance(want, dict):
+                    assert got == want, key
+                else:
+                    np.testing.assert_array_equal(np.asarray(got), np.asarray(want), err_msg=key)
