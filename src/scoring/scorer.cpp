@@ -266,8 +266,62 @@ double extended_comfort(const Trajectory& now, const Trajectory& prev, double dt
 // prepared scene
 // ------------------------------------------------------------------------------------------------------
 
+/// Per state of a proposal: the ego-area flags of §5.1 from its corners and centre.
+struct PreparedScene::AreaFlags {
+  const std::uint8_t *multiple, *nondrivable, *oncoming, *centre_in_inter;
+};
+
+struct PreparedScene::EgoAreas {
+  std::vector<std::uint8_t> multiple, nondrivable, oncoming, centre_in_inter;
+  void reset(std::size_t n) {
+    multiple.assign(n, 0), nondrivable.assign(n, 0), oncoming.assign(n, 0), centre_in_inter.assign(n, 0);
+  }
+  /// The flags of the states from `first` on.
+  AreaFlags part(std::size_t first) const {
+    return {multiple.data() + first, nondrivable.data() + first, oncoming.data() + first, centre_in_inter.data() + first};
+  }
+};
+
 PreparedScene::PreparedScene(Scene scene, Version version, int index_cells, IndexRegion region)
     : scene_(std::move(scene)), version_(version) {
+  init(index_cells, region);
+  evaluate_references(nullptr, nullptr);
+}
+
+PreparedScene::PreparedScene(Scene scene, Version version, int index_cells, IndexRegion region,
+                             const std::vector<std::array<double, 3>>& poses, double dt, Result& first)
+    : scene_(std::move(scene)), version_(version) {
+  if (poses.empty()) throw std::invalid_argument("trajectory has no poses");
+  init(index_cells, region);
+  Trajectory states = simulate_poses(poses, dt);
+  ProposalMetrics a;
+  evaluate_references(&states, &a);
+  first = finish(std::move(states), a);
+}
+
+void PreparedScene::evaluate_references(const Trajectory* proposal, ProposalMetrics* proposal_metrics) {
+  // the states of the reference, the human (v2) and the proposal (if any) in one list: one map pass gives
+  // all their ego-area flags (a state's flags depend on that state only)
+  const std::size_t np = pdm_sim_.size(), nh = has_human_ ? human_sim_.size() : 0;
+  const std::size_t na = proposal ? proposal->size() : 0;
+  std::vector<std::array<Vec2, 5>> coords(np + nh + na);
+  std::vector<AABB> boxes(np + nh + na);
+  ego_geometry(pdm_sim_, coords.data(), boxes.data());
+  if (nh > 0) ego_geometry(human_sim_, coords.data() + np, boxes.data() + np);
+  if (na > 0) ego_geometry(*proposal, coords.data() + np + nh, boxes.data() + np + nh);
+  EgoAreas all;
+  areas(coords, all);
+  // the reference needs NC, DAC, DDC, TLC and progress; the human of the v2 filter everything but comfort
+  pdm_metrics_ = evaluate_rules(pdm_sim_, coords.data(), boxes.data(), all.part(0), false, kMultipliers);
+  if (has_human_)
+    human_metrics_ = evaluate_rules(human_sim_, coords.data() + np, boxes.data() + np, all.part(np), false,
+                                    kMultipliers | kTtc | kLaneKeeping);
+  if (proposal)
+    *proposal_metrics = evaluate_rules(*proposal, coords.data() + np + nh, boxes.data() + np + nh,
+                                       all.part(np + nh), true, kAll);
+}
+
+void PreparedScene::init(int index_cells, IndexRegion region) {
   const Scene& sc = scene_;
   if (sc.num_steps < kNumSteps) throw std::invalid_argument("scene needs at least 41 observation steps");
   if (static_cast<int>(sc.step_box_start.size()) != sc.num_steps + 1 ||
@@ -287,7 +341,8 @@ PreparedScene::PreparedScene(Scene scene, Version version, int index_cells, Inde
       if (intersects(ego.data(), 4, eb, sc.box_corners[i].data(), 4, box_aabb_[i]))
         track_removed_[sc.box_track[i]] = 1;
   }
-  centerline_ = Polyline(sc.centerline);
+  // v1 only projects onto the centerline (progress); the distance grid serves v2's lane keeping
+  centerline_ = Polyline(sc.centerline, version_ == Version::V2);
 
   // PDM-Closed reference, re-simulated from the initial state (pitfall 13)
   const auto query = query_times_us(sc.t0_us);
@@ -312,9 +367,6 @@ PreparedScene::PreparedScene(Scene scene, Version version, int index_cells, Inde
   }
   const int comfort_n = kNumSteps + (version_ == Version::V2 ? static_cast<int>(history_.size()) : 0);
   if (comfort_n >= 8) kernels_ = comfort_kernels(comfort_n, version_);
-  pdm_metrics_ = evaluate(pdm_sim_, false, kMultipliers);
-
-  if (has_human_) human_metrics_ = evaluate(human_sim_, false, kMultipliers | kTtc | kLaneKeeping);
 }
 
 void PreparedScene::build_index(int index_cells) {
@@ -445,13 +497,11 @@ bool PreparedScene::in_intersection(const Vec2& p) const {
   return false;
 }
 
-/// Per state of a proposal: the ego-area flags of §5.1 from its corners and centre.
-struct PreparedScene::EgoAreas {
-  std::vector<std::uint8_t> multiple, nondrivable, oncoming, centre_in_inter;
-  void reset(std::size_t n) {
-    multiple.assign(n, 0), nondrivable.assign(n, 0), oncoming.assign(n, 0), centre_in_inter.assign(n, 0);
-  }
-};
+/// The ego-area flags of every state: by the map grid, or by one pass over the map polygons.
+void PreparedScene::areas(const std::vector<std::array<Vec2, 5>>& coords, EgoAreas& out) const {
+  if (grid_nx_ > 0) areas_by_grid(coords, out);
+  else areas_by_polygon(coords, out);
+}
 
 void PreparedScene::areas_by_grid(const std::vector<std::array<Vec2, 5>>& coords, EgoAreas& out) const {
   const Scene& sc = scene_;
@@ -495,9 +545,14 @@ void PreparedScene::areas_by_grid(const std::vector<std::array<Vec2, 5>>& coords
 }
 
 /// The same flags without an index: each map polygon that some rule reads is visited once, its edges walked
-/// once for all the query points in its box. A point's strict containment is decided from edge_crossing over
-/// the edges whose closed y-range holds the point (every other edge gives 0 for it: the same ring crossing
-/// count and boundary test as PolygonView::locate), so the answers equal point_hits'.
+/// once for all the query points in its box that the flags still need. A point's strict containment is decided
+/// from edge_crossing over the edges whose closed y-range holds the point (every other edge gives 0 for it: the
+/// same ring crossing count and boundary test as PolygonView::locate), so the answers equal point_hits'.
+///
+/// Every flag only ever turns on, so a point stops being tested once its flags are settled: a corner once it
+/// is known in a drivable polygon and its state has a lane holding all four corners (then `multiple` is false
+/// whatever the other lanes), a centre once it is known on route (and, v2, in an intersection; v1 reads no
+/// centre_in_inter). Settled points leave the sorted list in batches.
 void PreparedScene::areas_by_polygon(const std::vector<std::array<Vec2, 5>>& coords, EgoAreas& out) const {
   const Scene& sc = scene_;
   const int n = static_cast<int>(coords.size());
@@ -505,39 +560,50 @@ void PreparedScene::areas_by_polygon(const std::vector<std::array<Vec2, 5>>& coo
   out.reset(coords.size());
   struct Point {
     double y, x;
-    int id;
-    unsigned kind;  // 1 corner, 2 centre
+    int id, k;  // id 5k + c
   };
   std::vector<Point> order(static_cast<std::size_t>(q));  // by y (then id)
   for (int k = 0; k < n; ++k)
-    for (int c = 0; c < 5; ++c) order[5 * k + c] = {coords[k][c].y, coords[k][c].x, 5 * k + c, c == 4 ? 2u : 1u};
+    for (int c = 0; c < 5; ++c) order[5 * k + c] = {coords[k][c].y, coords[k][c].x, 5 * k + c, k};
   std::sort(order.begin(), order.end(), [](const Point& a, const Point& b) { return a.y < b.y || (a.y == b.y && a.id < b.id); });
   // the closed box of all the points: a polygon whose box misses it holds none of them
   double all_x0 = std::numeric_limits<double>::infinity(), all_x1 = -all_x0;
   for (const Point& pt : order) all_x0 = std::min(all_x0, pt.x), all_x1 = std::max(all_x1, pt.x);
   const double all_y0 = q > 0 ? order.front().y : 0.0, all_y1 = q > 0 ? order.back().y : 0.0;
+  const bool need_inter = version_ == Version::V2;  // centre_in_inter: v2's DDC and LK only
   std::vector<std::uint8_t> corner_drivable(static_cast<std::size_t>(q), 0), on_route(n, 0), distinct(n, 0), all4(n, 0);
   std::vector<std::uint8_t> lane_corners(n, 0);
+  std::uint8_t* const centre_inter = out.centre_in_inter.data();
+  const auto settled = [&](const Point& pt) {
+    if (pt.id - 5 * pt.k < 4) return corner_drivable[pt.id] && all4[pt.k];
+    return on_route[pt.k] && (!need_inter || centre_inter[pt.k]);
+  };
+  int newly_settled = 0;        // flags turned on since the list was last compacted
   std::vector<int> cand;        // candidate point ids of one polygon, by y
   std::vector<Vec2> pts;        // their coordinates
+  std::vector<int> touched;     // states with a corner in the current lane
   std::vector<std::uint8_t> state;  // bit 0: ring parity, bit 1: on a boundary, bit 2: inside exterior, bit 3: in a hole
   cand.reserve(static_cast<std::size_t>(q)), pts.reserve(static_cast<std::size_t>(q)), state.reserve(static_cast<std::size_t>(q));
   const auto y_less = [](const Point& e, double y) { return e.y < y; };
   std::vector<std::size_t> bucket_start;  // first point of each y bucket (or of a later one)
-  for (std::size_t p = 0; p < map_index_.size(); ++p) {
+  for (std::size_t p = 0; p < map_index_.size() && !order.empty(); ++p) {
     const int l = sc.map_layer[p];
     const bool lane = l == layer::LANE || l == layer::LANE_CONNECTOR;
     const bool drivable = l == layer::ROADBLOCK || l == layer::INTERSECTION || l == layer::DRIVABLE_AREA || l == layer::CARPARK_AREA;
-    const unsigned wanted = ((lane || drivable) ? 1u : 0u) | ((sc.map_on_route[p] || l == layer::INTERSECTION) ? 2u : 0u);
-    if (wanted == 0) continue;
+    const bool route = sc.map_on_route[p] != 0, inter = need_inter && l == layer::INTERSECTION;
+    if (!(lane || drivable || route || inter)) continue;
     const PolygonView& v = map_index_[p].view();
     const AABB& box = v.box;
-    if (q == 0 || box.max_x < all_x0 || box.min_x > all_x1 || box.max_y < all_y0 || box.min_y > all_y1) continue;
-    // the points in the closed box, in y order
+    if (box.max_x < all_x0 || box.min_x > all_x1 || box.max_y < all_y0 || box.min_y > all_y1) continue;
+    // the points in the closed box whose flags this polygon can still change, in y order
     cand.clear(), pts.clear();
     double min_x = std::numeric_limits<double>::infinity();
     for (auto it = std::lower_bound(order.begin(), order.end(), box.min_y, y_less); it != order.end() && it->y <= box.max_y; ++it) {
-      if (!(it->kind & wanted) || !(it->x >= box.min_x && it->x <= box.max_x)) continue;
+      if (!(it->x >= box.min_x && it->x <= box.max_x)) continue;
+      const bool needed = it->id - 5 * it->k < 4
+                              ? (lane ? !all4[it->k] : drivable && !corner_drivable[it->id])
+                              : (route && !on_route[it->k]) || (inter && !centre_inter[it->k]);
+      if (!needed) continue;
       cand.push_back(it->id), pts.push_back({it->x, it->y});
       min_x = std::min(min_x, it->x);
     }
@@ -576,25 +642,27 @@ void PreparedScene::areas_by_polygon(const std::vector<std::array<Vec2, 5>>& coo
         if (st & 1) st = static_cast<std::uint8_t>((st & ~1) | bit);
       }
     }
-    bool lane_hit = false;
+    touched.clear();
     for (std::size_t j = 0; j < m; ++j) {
       if ((state[j] & 0xE) != 4) continue;  // strictly inside: inside the exterior, on no boundary, in no hole
-      const int id = cand[j], k = id / 5, c = id % 5;
+      const int id = cand[j], k = id / 5, c = id - 5 * k;
       if (c == 4) {
-        on_route[k] |= sc.map_on_route[p];
-        if (l == layer::INTERSECTION) out.centre_in_inter[k] = 1;
-      } else {
-        if (drivable) corner_drivable[id] = 1;
-        if (lane) ++lane_corners[k], lane_hit = true;
+        if (route && !on_route[k]) on_route[k] = 1, ++newly_settled;
+        if (inter && !centre_inter[k]) centre_inter[k] = 1, ++newly_settled;
+      } else if (lane) {
+        if (lane_corners[k]++ == 0) touched.push_back(k);
+      } else if (!corner_drivable[id]) {
+        corner_drivable[id] = 1, ++newly_settled;
       }
     }
-    if (lane_hit) {
-      for (int k = 0; k < n; ++k) {
-        if (lane_corners[k] == 0) continue;
-        distinct[k] = static_cast<std::uint8_t>(std::min(distinct[k] + 1, 2));
-        if (lane_corners[k] == 4) all4[k] = 1;
-        lane_corners[k] = 0;
-      }
+    for (int k : touched) {
+      distinct[k] = static_cast<std::uint8_t>(std::min(distinct[k] + 1, 2));
+      if (lane_corners[k] == 4) all4[k] = 1, ++newly_settled;
+      lane_corners[k] = 0;
+    }
+    if (newly_settled >= 16) {  // drop the settled points (the order of the others is kept)
+      order.erase(std::remove_if(order.begin(), order.end(), settled), order.end());
+      newly_settled = 0;
     }
   }
   for (int k = 0; k < n; ++k) {
@@ -605,25 +673,34 @@ void PreparedScene::areas_by_polygon(const std::vector<std::array<Vec2, 5>>& coo
   }
 }
 
+void PreparedScene::ego_geometry(const Trajectory& states, std::array<Vec2, 5>* coords, AABB* boxes) {
+  for (std::size_t k = 0; k < states.size(); ++k) {
+    coords[k] = ego_coords(states[k]);
+    boxes[k] = box_of(coords[k].data(), 4);
+  }
+}
+
 ProposalMetrics PreparedScene::evaluate(const Trajectory& states, bool history, unsigned needs) const {
+  const std::size_t n = states.size();
+  std::vector<std::array<Vec2, 5>> coords(n);
+  std::vector<AABB> ego_box(n);
+  ego_geometry(states, coords.data(), ego_box.data());
+  // --- ego areas (§5.1)
+  EgoAreas flags;
+  areas(coords, flags);
+  return evaluate_rules(states, coords.data(), ego_box.data(), flags.part(0), history, needs);
+}
+
+ProposalMetrics PreparedScene::evaluate_rules(const Trajectory& states, const std::array<Vec2, 5>* coords,
+                                              const AABB* ego_box, const AreaFlags& areas, bool history,
+                                              unsigned needs) const {
   const Scene& sc = scene_;
   const int n = static_cast<int>(states.size());
   ProposalMetrics m;
-  std::vector<std::array<Vec2, 5>> coords(n);
-  std::vector<AABB> ego_box(n);
-  for (int k = 0; k < n; ++k) {
-    coords[k] = ego_coords(states[k]);
-    ego_box[k] = box_of(coords[k].data(), 4);
-  }
-
-  // --- ego areas (§5.1)
-  EgoAreas areas;
-  if (grid_nx_ > 0) areas_by_grid(coords, areas);
-  else areas_by_polygon(coords, areas);
-  const std::vector<std::uint8_t>& multiple = areas.multiple;
-  const std::vector<std::uint8_t>& nondrivable = areas.nondrivable;
-  const std::vector<std::uint8_t>& oncoming = areas.oncoming;
-  const std::vector<std::uint8_t>& centre_in_inter = areas.centre_in_inter;
+  const std::uint8_t* multiple = areas.multiple;
+  const std::uint8_t* nondrivable = areas.nondrivable;
+  const std::uint8_t* oncoming = areas.oncoming;
+  const std::uint8_t* centre_in_inter = areas.centre_in_inter;
 
   // --- NC (§5.2)
   {
@@ -763,16 +840,25 @@ ProposalMetrics PreparedScene::evaluate(const Trajectory& states, bool history, 
   return m;
 }
 
-Result PreparedScene::score(const std::vector<std::array<double, 3>>& poses, double dt) const {
-  if (poses.empty()) throw std::invalid_argument("trajectory has no poses");
+Trajectory PreparedScene::simulate_poses(const std::vector<std::array<double, 3>>& poses, double dt) const {
   const Scene& sc = scene_;
   std::vector<State> knots;
   std::vector<std::int64_t> knot_us;
   reference_knots(sc.ego, sc.t0_us, poses, dt, knots, knot_us);
+  return simulate(interpolate_states(knots, knot_us, query_times_us(sc.t0_us)), sc.ego);
+}
+
+Result PreparedScene::score(const std::vector<std::array<double, 3>>& poses, double dt) const {
+  if (poses.empty()) throw std::invalid_argument("trajectory has no poses");
+  Trajectory states = simulate_poses(poses, dt);
+  const ProposalMetrics a = evaluate(states, true);
+  return finish(std::move(states), a);
+}
+
+Result PreparedScene::finish(Trajectory states, const ProposalMetrics& a) const {
   Result r;
   r.version = version_;
-  r.states = simulate(interpolate_states(knots, knot_us, query_times_us(sc.t0_us)), sc.ego);
-  const ProposalMetrics a = evaluate(r.states, true);
+  r.states = std::move(states);
   r.raw = a;
   r.progress_raw = a.progress_raw;
   r.pdm_progress_raw = pdm_metrics_.progress_raw;
