@@ -4,7 +4,7 @@ Steps: synthesise a small world (camera JPEGs, LiDAR PCDs and scoring scenes in 
 the feature cache, train MOJITO-tiny and the ego-status MLP on the training logs, evaluate both and constant
 velocity on held-out logs with the PDM scorer (v1 PDMS and v2 EPDMS), and write `report.md` with the tables
 and figures (BEV views with every plan, the camera strip with MOJITO's plan projected, the loss curves).
-Sized to finish in about ten minutes on 2 CPU cores.
+Sized to finish in about eleven minutes on 2 CPU cores (10 min 44 s measured, RESULTS.md).
 """
 
 from __future__ import annotations
