@@ -37,7 +37,7 @@ class DemoConfig:
     seed: int = 0
     train_logs: int = 48  # synthetic logs for training (11 scenes each)
     val_logs: int = 1  # for validation loss and PDMS during training
-    test_logs: int = 18  # held out, for the report: ~200 scenes, ~80 navtest-style (6 logs' 23 left a +-5 noise)
+    test_logs: int = 18  # held out, for the report: 198 scenes, 82 navtest-style (6 logs gave 23: two seeds 9.6 apart)
     camera_width: int = 160  # rendered camera size: the stitched crop (340 x 86) still exceeds the 256 x 64 input
     camera_height: int = 90
     steps: int = 700  # MOJITO-tiny optimiser steps (506 s of a 10.7-minute demo on 2 cores)
