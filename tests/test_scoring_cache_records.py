@@ -39,7 +39,7 @@ def _wkb(rings: list[np.ndarray], little: bool = True) -> bytes:
 
 
 def _reference(wkbs: list[bytes]) -> PolygonSet:
-    """The round-5a path: parse each polygon's rings, then PolygonSet.from_list."""
+    """The loader's previous path: parse each polygon's rings, then PolygonSet.from_list."""
     items = []
     for w in wkbs:
         rings = C._parse_polygon_wkb(w)

@@ -475,6 +475,8 @@ def mirror_scenes(batch: dict[str, Tensor], which: Tensor) -> dict[str, Tensor]:
     0 and 2), lateral velocity and acceleration (status columns 5 and 7) negated; target y and heading
     negated. Mirroring twice gives the batch back; other keys are passed through.
     """
+    out = dict(batch)
+
     def pick(key: str, mirrored: Tensor) -> None:
         x = batch[key]
         out[key] = torch.where(which.view(-1, *([1] * (x.dim() - 1))), mirrored, x)
@@ -484,7 +486,6 @@ def mirror_scenes(batch: dict[str, Tensor], which: Tensor) -> dict[str, Tensor]:
         sign[list(cols)] = -1
         return x * sign
 
-    out = dict(batch)
     pick("image", batch["image"].flip(-1))
     status = negate(batch["status"], 5, 7)
     pick("status", status[:, [2, 1, 0, *range(3, status.shape[1])]])

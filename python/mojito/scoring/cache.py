@@ -481,8 +481,8 @@ def _scene_from_cache(cache: Any, source: str) -> ScoringScene:
             tracks.add(token, obj, _velocity_of(obj))
 
     # per-step boxes: v2 stores the detections (with poses/velocities); v1 only the occupancy polygons
+    index = tracks.index
     if detections is not None:
-        index = tracks.index
         for k, det in enumerate(detections):
             for od in det["tracked_objects"]["tracked_objects"]:
                 tok = od["_metadata"]["track_token"]
@@ -498,7 +498,6 @@ def _scene_from_cache(cache: Any, source: str) -> ScoringScene:
                 rl_wkbs.append(poly)
         num_steps = len(detections)
     else:
-        index = tracks.index
         for k, occ in enumerate(maps):
             tokens, polys = occ._args[0], occ._args[1]
             for tok, poly in zip(tokens, polys):
@@ -527,10 +526,8 @@ def _scene_from_cache(cache: Any, source: str) -> ScoringScene:
     # drivable map
     dm_tokens, dm_layers, dm_polys = d["drivable_area_map"]._args[:3]
     map_polygons = _polygon_set(dm_polys)
-    centerline = np.array(
-        [(float(p["x"]), float(p["y"]), float(p["heading"])) for s in d["centerline"]._args[0] for p in (s[1],)],
-        dtype=np.float64,
-    )
+    poses = [s[1] for s in d["centerline"]._args[0]]  # StateSE2 records: [None, {x, y, heading}]
+    centerline = np.array([(float(p["x"]), float(p["y"]), float(p["heading"])) for p in poses], dtype=np.float64)
 
     extra: dict[str, Any] = {}
     if version == "v2":
