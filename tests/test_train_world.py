@@ -71,3 +71,33 @@ def test_cli_trains_and_evaluates_the_ego_status_mlp(world, tmp_path, capsys):
         rows = list(csv.DictReader(f))
     assert len(rows) == 33 and all(0 <= float(r["v1_score"]) <= 1 for r in rows)
     assert "| Ego-status MLP |" in (out / "table.md").read_text()
+
+
+def test_bev_rasters_come_from_the_worlds_scoring_scenes_and_are_learnable(world):
+    """With bev_weight > 0 every training item carries its scene's raster, and a few training steps lower the
+    BEV loss (the head can read the road and the agents from the sensor tokens)."""
+    from mojito.data import BEV_CHANNELS, collate
+    from mojito.model import Mojito
+
+    torch.manual_seed(0)
+    cfg = MojitoConfig.preset("tiny", bev_weight=1.0, **MODEL)
+    train_set, val_set, _ = splits.feature_datasets(world, "train", "val", cfg)
+    assert val_set is not None and "bev" in val_set[0]
+    items = [train_set[i] for i in range(8)]
+    bev = torch.stack([it["bev"] for it in items])
+    assert bev.shape == (8, len(BEV_CHANNELS), 32, 32) and bev.dtype == torch.uint8
+    drivable, route = bev[:, BEV_CHANNELS.index("drivable")], bev[:, BEV_CHANNELS.index("route")]
+    assert (drivable.flatten(1).float().mean(1) > 0.05).all() and route.flatten(1).any(1).all()
+    model = Mojito(cfg)
+    batch = collate(items)
+    opt = torch.optim.Adam(model.parameters(), lr=2e-3)
+    first = None
+    for _ in range(25):
+        out = model.loss(batch, torch.Generator().manual_seed(0))
+        first = float(out["bev"]) if first is None else first
+        opt.zero_grad()
+        out["loss"].backward()
+        opt.step()
+    assert float(out["bev"]) < 0.5 * first, (first, float(out["bev"]))
+    with pytest.raises(ValueError, match="needs scoring scenes"):
+        splits.with_bev(train_set.base, world, "nonexistent_split", cfg)

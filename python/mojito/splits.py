@@ -64,8 +64,11 @@ def _cached_dataset(root: str | Path, split: str, cfg: Any, progress: bool = Tru
     return FeatureDataset(cache, loader.tokens), loader
 
 
-def feature_datasets(root: str | Path, train_split: str, val_split: str, model_config: Any):
-    """(train dataset, val dataset or None, collate) over the feature cache of `root`."""
+def feature_datasets(root: str | Path, train_split: str, val_split: str, model_config: Any,
+                     metric_cache: str | Path | None = None):
+    """(train dataset, val dataset or None, collate) over the feature cache of `root`. A model with an
+    auxiliary BEV loss (`bev_weight` > 0) also gets each scene's BEV raster, drawn from its scoring scene
+    (`scoring_scenes/<split>/`, or the NAVSIM `metric_cache` folder for a NAVSIM root)."""
     from mojito.data import collate
 
     cfg = feature_config(model_config)
@@ -73,7 +76,33 @@ def feature_datasets(root: str | Path, train_split: str, val_split: str, model_c
     val_set = None
     if val_split and (Path(root) / "navsim_logs" / val_split).is_dir():
         val_set, _ = _cached_dataset(root, val_split, cfg)
+    if getattr(model_config, "bev_weight", 0) > 0:
+        train_set = with_bev(train_set, root, train_split, model_config, metric_cache)
+        if val_set is not None:
+            val_set = with_bev(val_set, root, val_split, model_config, metric_cache, required=False)
     return train_set, val_set, collate
+
+
+def with_bev(dataset: Any, root: str | Path, split: str, model_config: Any,
+             metric_cache: str | Path | None = None, required: bool = True) -> Any:
+    """`dataset` with the BEV rasters of its scenes (`mojito.data.WithBev`); a scene without a scoring scene
+    gets an all-IGNORE raster. Raises ValueError when the split has no scoring scenes at all (`required`)."""
+    from mojito.data import BEV_CHANNELS, BevConfig, WithBev, bev_targets
+    from mojito.scoring import iter_metric_cache_folder, load_metric_cache, load_scene
+
+    if model_config.bev_channels != len(BEV_CHANNELS):
+        raise ValueError(f"bev_channels is {model_config.bev_channels}, the rasters have {len(BEV_CHANNELS)}")
+    if metric_cache is not None:
+        files = dict(iter_metric_cache_folder(metric_cache))
+        read = lambda t: load_metric_cache(files[t]) if t in files else None  # noqa: E731
+    else:
+        folder = Path(root) / SCORING_SCENES / split
+        files = {p.stem: p for p in folder.glob("*.npz")} if folder.is_dir() else {}
+        read = lambda t: load_scene(files[t]) if t in files else None  # noqa: E731
+    if required and not any(t in files for t in dataset.tokens):
+        raise ValueError(f"bev_weight > 0 needs scoring scenes for split {split!r}: none in "
+                         f"{metric_cache or Path(root) / SCORING_SCENES / split} (pass a NAVSIM metric cache)")
+    return WithBev(dataset, bev_targets(dataset.tokens, read, BevConfig(grid=tuple(model_config.bev_grid))))
 
 
 class StatusOnly(Dataset):

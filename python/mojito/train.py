@@ -55,6 +55,7 @@ class TrainConfig:
     data: str = ""  # a feature cache / data root (see mojito.data); empty when datasets are passed in
     train_split: str = "train"
     val_split: str = "val"
+    metric_cache: str = ""  # NAVSIM metric-cache folder of a NAVSIM root: BEV targets when bev_weight > 0
     num_workers: int = 0  # DataLoader workers per process
     # optimisation
     batch_size: int = 64  # global batch per optimiser step (all processes, all accumulation steps)
@@ -616,7 +617,8 @@ def run(args: argparse.Namespace) -> int:
     from mojito import splits
 
     model_cfg = build_config(cfg.agent, cfg.preset, cfg.model)
-    train_set, val_set, collate = splits.feature_datasets(cfg.data, cfg.train_split, cfg.val_split, model_cfg)
+    train_set, val_set, collate = splits.feature_datasets(cfg.data, cfg.train_split, cfg.val_split, model_cfg,
+                                                          cfg.metric_cache or None)
     if cfg.agent == "ego_mlp":  # the baseline reads the status only
         train_set, val_set = splits.status_only(train_set), splits.status_only(val_set)
     evaluator = splits.evaluator_for_split(cfg.data, cfg.val_split, model_cfg)

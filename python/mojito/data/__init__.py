@@ -9,7 +9,8 @@ import importlib
 
 _EXPORTS = {
     "FeatureCache": "cache", "StaleEntry": "cache",
-    "FeatureDataset": "dataset", "collate": "dataset", "to_item": "dataset",
+    "BevConfig": "bev", "BEV_CHANNELS": "bev", "bev_target": "bev", "bev_targets": "bev",
+    "FeatureDataset": "dataset", "WithBev": "dataset", "collate": "dataset", "to_item": "dataset",
     "FeatureConfig": "features", "build_features": "features", "camera_feature": "features",
     "resize_bilinear": "features", "stitch_cameras": "features",
     "EgoStatus": "navsim", "Scene": "navsim", "SceneFilter": "navsim", "SceneLoader": "navsim", "load_log": "navsim",

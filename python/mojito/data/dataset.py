@@ -11,7 +11,7 @@ from torch.utils.data import Dataset
 from mojito.data.cache import FeatureCache
 from mojito.data.features import lidar_tokens, scene_seed
 
-BATCH_KEYS = ("image", "lidar_points", "lidar_centers", "lidar_mask", "status", "target")
+BATCH_KEYS = ("image", "lidar_points", "lidar_centers", "lidar_mask", "status", "target", "bev")
 
 
 class FeatureDataset(Dataset):
@@ -44,6 +44,29 @@ class FeatureDataset(Dataset):
             cfg = self.cache.cfg
             arr.update(lidar_tokens(arr["lidar_cloud"], cfg, scene_seed(token, cfg.seed, self.epoch)))
         return to_item(arr)
+
+
+class WithBev(Dataset):
+    """A feature dataset whose items also carry `bev`, the scene's (C, H, W) uint8 BEV raster
+    (`mojito.data.bev.bev_targets`), for the planner's auxiliary BEV loss."""
+
+    def __init__(self, base: Dataset, rasters: dict[str, np.ndarray]) -> None:
+        missing = [t for t in base.tokens if t not in rasters]
+        if missing:
+            raise ValueError(f"no BEV raster for {len(missing)} token(s), e.g. {missing[0]}")
+        self.base, self.rasters = base, rasters
+
+    @property
+    def tokens(self) -> list[str]:
+        return self.base.tokens
+
+    def __len__(self) -> int:
+        return len(self.base)
+
+    def __getitem__(self, i: int) -> dict:
+        item = self.base[i]
+        item["bev"] = torch.from_numpy(self.rasters[item["token"]])
+        return item
 
 
 def to_item(features: dict) -> dict:

@@ -64,6 +64,15 @@ class MojitoConfig:
     # consistent world (driving on the other side), so the planner sees twice the situations. Needs the
     # reference point features (dx, dy, z). 0 (the authors' recipe) turns it off.
     mirror_augment: float = 0.0
+    # Auxiliary BEV semantics (TransFuser's BEV head; not in the paper): with bev_weight > 0 a query decoder
+    # reads the last layer's sensor tokens and predicts the batch's `bev` raster (mojito.data.bev: drivable
+    # area, route, vehicles, vulnerable road users, static objects, red lights), and its mean BCE times
+    # bev_weight joins the loss, so that the sensor streams must learn where the road and the agents are.
+    # Training only: planning never runs the head. 0 (the authors' recipe) builds no head.
+    bev_weight: float = 0.0
+    bev_grid: tuple[int, int] = (32, 32)  # raster rows (forward) x columns (left), mojito.data.BevConfig.grid
+    bev_channels: int = 6  # len(mojito.data.BEV_CHANNELS)
+    bev_patch: int = 4  # each decoder query predicts a bev_patch x bev_patch block of cells
     rope_rescale: float = 2.0  # train-time RoPE coordinate rescale in [1/r, r] (DINOv3); 1 turns it off
     layerscale_init: float = 1e-5  # DINOv3 LayerScale init when no weights are loaded
     # diffusion
@@ -102,7 +111,12 @@ class MojitoConfig:
         need(0.0 <= self.mirror_augment <= 1.0, f"mirror_augment must be in [0, 1], got {self.mirror_augment}")
         need(self.mirror_augment == 0.0 or self.point_features == 3,
              f"mirror_augment needs the (dx, dy, z) point features, got point_features={self.point_features}")
+        need(self.bev_weight >= 0.0, f"bev_weight must be >= 0, got {self.bev_weight}")
+        need(len(self.bev_grid) == 2 and self.bev_patch >= 1 and self.bev_channels >= 1
+             and all(g >= 1 and g % self.bev_patch == 0 for g in self.bev_grid),
+             f"bev_grid {self.bev_grid} must be positive multiples of bev_patch {self.bev_patch}")
         object.__setattr__(self, "modalities", tuple(self.modalities))
+        object.__setattr__(self, "bev_grid", tuple(self.bev_grid))
         object.__setattr__(self, "image_size", tuple(self.image_size))
 
     # derived sizes

@@ -314,6 +314,35 @@ class FinalLayer(nn.Module):
         return self.head(modulate(self.norm_final(x), shift, scale))
 
 
+class BevHead(nn.Module):
+    """Auxiliary BEV semantics from the sensor tokens: one learned query per `patch` x `patch` block of the
+    raster cross-attends to the `tokens` sensor tokens (pre-LN, residual, then an MLP), and a linear layer
+    gives the block's channels x patch x patch logits. Returns (B, channels, H, W). The keys get a learned
+    position table: image tokens carry no absolute position of their own (DINOv3 uses RoPE)."""
+
+    def __init__(self, dim: int, heads: int, tokens: int, grid: tuple[int, int], patch: int, channels: int) -> None:
+        super().__init__()
+        self.blocks = (grid[0] // patch, grid[1] // patch)
+        self.patch, self.channels = patch, channels
+        self.queries = nn.Parameter(torch.zeros(1, self.blocks[0] * self.blocks[1], dim))
+        self.key_pos = nn.Parameter(torch.zeros(1, tokens, dim))
+        self.norm_q, self.norm_kv, self.norm_mlp = nn.LayerNorm(dim), nn.LayerNorm(dim), nn.LayerNorm(dim)
+        self.attn = nn.MultiheadAttention(dim, heads, batch_first=True)
+        self.mlp = Mlp(dim, 4 * dim)
+        self.out = nn.Linear(dim, channels * patch * patch)
+
+    def forward(self, tokens: Tensor, key_valid: Tensor | None = None) -> Tensor:
+        B = tokens.shape[0]
+        q = self.queries.expand(B, -1, -1)
+        kv = self.norm_kv(tokens + self.key_pos)
+        pad = None if key_valid is None else ~key_valid
+        x = q + self.attn(self.norm_q(q), kv, kv, key_padding_mask=pad, need_weights=False)[0]
+        x = x + self.mlp(self.norm_mlp(x))
+        (gh, gw), p = self.blocks, self.patch
+        logits = self.out(x).view(B, gh, gw, self.channels, p, p)
+        return logits.permute(0, 3, 1, 4, 2, 5).reshape(B, self.channels, gh * p, gw * p)
+
+
 # --------------------------------------------------------------------------------------------------------
 # Modal Joint Attention
 # --------------------------------------------------------------------------------------------------------

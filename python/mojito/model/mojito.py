@@ -7,7 +7,9 @@ Per layer l, as the authors' code runs it (reference_code.md §0, §5):
   action <- adaLN-gated self-attention + gated MLP, conditioned on time + status
   [image | lidar | action] <- Modal Joint Attention (one SDPA call over the concatenation)
   action <- plain pre-LN MLP
-then a DiT final layer maps the 8 action tokens to normalised (x, y, heading) x0 predictions.
+then a DiT final layer maps the 8 action tokens to normalised (x, y, heading) x0 predictions. In training,
+an optional BEV head (config.bev_weight, not in the paper) decodes the last layer's sensor tokens into a BEV
+semantic raster as an auxiliary loss.
 
 What is computed once per plan (`encode`), not once per solver step: the image normalisation, patch
 embedding and DINOv3 block 0, the pillar PointNet, centre MLP, EVA02 block 0 and its LayerNorm, and the
@@ -25,15 +27,17 @@ from dataclasses import dataclass
 from typing import Iterator
 
 import torch
+import torch.nn.functional as F
 from torch import Tensor, nn
 
 from .config import MojitoConfig
 from .diffusion import VPSDE, dpm_solver_pp
-from .layers import (ActionBlock, DinoBlock, EvaBlock, FinalLayer, JointAttention, PatchEmbed, PillarEmbed,
-                     TimestepEmbedder, rope_cos_sin, rope_periods)
+from .layers import (ActionBlock, BevHead, DinoBlock, EvaBlock, FinalLayer, JointAttention, PatchEmbed,
+                     PillarEmbed, TimestepEmbedder, rope_cos_sin, rope_periods)
 
 IMAGENET_MEAN = (0.485, 0.456, 0.406)
 IMAGENET_STD = (0.229, 0.224, 0.225)
+IGNORE = 255  # a `bev` raster of this value: no target for the scene (mojito.data.bev.IGNORE)
 
 
 @dataclass
@@ -109,6 +113,9 @@ class Mojito(nn.Module):
                              else nn.Linear(cfg.status_dim, d))
         self.layers = nn.ModuleList(MojitoLayer(cfg, i) for i in range(cfg.depth))
         self.final = FinalLayer(d)
+        if cfg.bev_weight > 0:
+            self.bev_head = BevHead(d, cfg.heads, self._num_sensor_tokens(), cfg.bev_grid, cfg.bev_patch,
+                                    cfg.bev_channels)
         self.initialize_weights()
         self.set_freezing(cfg.freeze)
 
@@ -131,6 +138,10 @@ class Mojito(nn.Module):
                 if isinstance(sub, nn.Linear):
                     nn.init.xavier_uniform_(sub.weight)
                     nn.init.zeros_(sub.bias)
+        if self.config.bev_weight > 0:
+            self.bev_head.apply(linear_init)
+            nn.init.trunc_normal_(self.bev_head.queries, std=0.02)
+            nn.init.trunc_normal_(self.bev_head.key_pos, std=0.02)
         if self.config.waypoint_pos_embed:  # unit scale, comparable to traj_proj(x_t) (0.02 is too weak to learn)
             nn.init.normal_(self.traj_pos_embed, std=1.0)
         # timestep MLP: normal(0.02), as DiT
@@ -249,8 +260,10 @@ class Mojito(nn.Module):
                 img, lid = streams[0], (streams[1] if lid is not None else None)
         return Context(None, None, ctx.status, ctx.key_valid, kv, ctx.rope)
 
-    def denoise(self, ctx: Context, x_t: Tensor, t: Tensor) -> Tensor:
-        """Predict the normalised x0 (B, 8, 3) from x_t (B, 8, 3) at times t (B,), given `encode`'s context."""
+    def denoise(self, ctx: Context, x_t: Tensor, t: Tensor, sensors_out: list[Tensor] | None = None) -> Tensor:
+        """Predict the normalised x0 (B, 8, 3) from x_t (B, 8, 3) at times t (B,), given `encode`'s context.
+        With a `sensors_out` list (full pass only), the last layer's sensor tokens (B, T_sens, C) are appended
+        to it (the auxiliary BEV head reads them)."""
         cond = ctx.status + self.t_embed(t)  # (B, C)
         act = self.traj_proj(x_t.to(self.traj_proj.weight.dtype))  # (B, 8, C)
         if self.config.waypoint_pos_embed:
@@ -276,6 +289,8 @@ class Mojito(nn.Module):
                 streams = layer.joint(streams, full_mask, [True] * len(streams))
             img, lid, act = streams[0], (streams[1] if lid is not None else None), streams[-1]
             act = layer.action.ffn(act)
+        if sensors_out is not None:
+            sensors_out.append(img if lid is None else torch.cat([img, lid], dim=1))
         return self.final(act, cond)
 
     def forward(self, batch: dict[str, Tensor], x_t: Tensor, t: Tensor) -> Tensor:
@@ -327,6 +342,8 @@ class Mojito(nn.Module):
         and with a `mirror_augment` fraction of scenes mirrored left-right: `mirror_scenes`);
         the loss compares the (linearly) de-normalised prediction with the target in metres/radians: L1 (or
         L2) per element, weight `last_waypoint_weight` on the last waypoint, mean, times `loss_scale`.
+        With `bev_weight` > 0 and a `bev` raster in the batch, the BEV head's mean BCE over the scenes that
+        have one (not IGNORE) times `bev_weight` is added ("bev" in the result).
         Returns "loss" plus unweighted per-channel L1 for logging ("l1", "l1_x", ...).
         """
         batch = validate_batch(self.config, batch, need_target=True)
@@ -342,14 +359,35 @@ class Mojito(nn.Module):
             target = batch["target"]
         a, s = self.sde.alpha(t)[:, None, None], self.sde.sigma(t)[:, None, None]
         x_t = (a * self.normalize_traj(target) + s * eps).clamp(-1, 1)
-        pred = self.denormalize_traj(self.denoise(self.encode(batch, drop), x_t, t))
+        sensors: list[Tensor] | None = [] if self.config.bev_weight > 0 and "bev" in batch else None
+        pred = self.denormalize_traj(self.denoise(self.encode(batch, drop), x_t, t, sensors))
         err = pred - target  # (B, 8, 3)
         w = torch.ones(self.config.num_waypoints, 1, device=dev, dtype=err.dtype)
         w[-1] = self.config.last_waypoint_weight
         per = err.abs() if self.config.loss_type == "l1" else err.square()
         l1 = err.detach().abs().mean(dim=(0, 1))
-        return {"loss": self.config.loss_scale * (per * w).mean(), "l1": l1.mean(),
-                "l1_x": l1[0], "l1_y": l1[1], "l1_heading": l1[2]}
+        out = {"loss": self.config.loss_scale * (per * w).mean(), "l1": l1.mean(),
+               "l1_x": l1[0], "l1_y": l1[1], "l1_heading": l1[2]}
+        if sensors is not None:
+            bev = self.bev_loss(sensors[0], batch)
+            out["loss"] = out["loss"] + self.config.bev_weight * bev
+            out["bev"] = bev.detach()
+        return out
+
+    def bev_loss(self, sensor_tokens: Tensor, batch: dict[str, Tensor]) -> Tensor:
+        """Mean BCE of the BEV head's logits against batch["bev"] over the scenes with a raster (0 if none).
+        The head sees every real sensor token, also in scenes whose plan ran with sensor dropout."""
+        cfg = self.config
+        valid = None
+        if cfg.use_lidar and cfg.padding_mask:
+            img_ok = batch["lidar_mask"].new_ones(batch["lidar_mask"].shape[0], cfg.num_image_tokens)
+            valid = torch.cat([img_ok, batch["lidar_mask"] | ~batch["lidar_mask"].any(1, keepdim=True)], dim=1)
+        logits = self.bev_head(sensor_tokens, valid).float()
+        target = batch["bev"]
+        has = (target != IGNORE).flatten(1).all(dim=1)  # (B,)
+        if not bool(has.any()):
+            return logits.sum() * 0.0
+        return F.binary_cross_entropy_with_logits(logits[has], target[has].float())
 
     @torch.no_grad()
     def plan(self, batch: dict[str, Tensor], num_samples: int = 1, steps: int = 2,
@@ -457,6 +495,12 @@ def validate_batch(config: MojitoConfig, batch: dict[str, Tensor], need_target: 
             raise TypeError(f"batch[{key!r}] must be a floating-point tensor, got {x.dtype}")
     if B == 0:
         raise ValueError("batch is empty (batch size 0)")
+    if need_target and config.bev_weight > 0 and "bev" in batch:
+        bev, shape = batch["bev"], (config.bev_channels, *config.bev_grid)
+        if not isinstance(bev, torch.Tensor) or bev.dtype != torch.uint8:
+            raise TypeError(f"batch['bev'] must be a uint8 tensor, got {getattr(bev, 'dtype', type(bev).__name__)}")
+        if tuple(bev.shape) != (B, *shape):
+            raise ValueError(f"batch['bev'] has shape {tuple(bev.shape)}, expected ({B}, {', '.join(map(str, shape))})")
     img = batch["image"]
     lo, hi = float(img.min()), float(img.max())
     if not (lo >= -1e-3 and hi <= 1 + 1e-3):
@@ -494,6 +538,8 @@ def mirror_scenes(batch: dict[str, Tensor], which: Tensor) -> dict[str, Tensor]:
         pick("lidar_centers", negate(batch["lidar_centers"], 1))
     if "target" in batch:
         pick("target", negate(batch["target"], 1, 2))
+    if "bev" in batch:  # the raster's columns run along y over a symmetric range
+        pick("bev", batch["bev"].flip(-1))
     return out
 
 
