@@ -88,21 +88,28 @@ def with_bev(dataset: Any, root: str | Path, split: str, model_config: Any,
     """`dataset` with the BEV rasters of its scenes (`mojito.data.WithBev`); a scene without a scoring scene
     gets an all-IGNORE raster. Raises ValueError when the split has no scoring scenes at all (`required`)."""
     from mojito.data import BEV_CHANNELS, BevConfig, WithBev, bev_targets
-    from mojito.scoring import iter_metric_cache_folder, load_metric_cache, load_scene
 
     if model_config.bev_channels != len(BEV_CHANNELS):
         raise ValueError(f"bev_channels is {model_config.bev_channels}, the rasters have {len(BEV_CHANNELS)}")
-    if metric_cache is not None:
-        files = dict(iter_metric_cache_folder(metric_cache))
-        read = lambda t: load_metric_cache(files[t]) if t in files else None  # noqa: E731
-    else:
-        folder = Path(root) / SCORING_SCENES / split
-        files = {p.stem: p for p in folder.glob("*.npz")} if folder.is_dir() else {}
-        read = lambda t: load_scene(files[t]) if t in files else None  # noqa: E731
+    files, read = scoring_scenes(root, split, metric_cache)
     if required and not any(t in files for t in dataset.tokens):
         raise ValueError(f"bev_weight > 0 needs scoring scenes for split {split!r}: none in "
                          f"{metric_cache or Path(root) / SCORING_SCENES / split} (pass a NAVSIM metric cache)")
-    return WithBev(dataset, bev_targets(dataset.tokens, read, BevConfig(grid=tuple(model_config.bev_grid))))
+    bev_cfg = BevConfig(grid=model_config.bev_grid)
+    return WithBev(dataset, bev_targets(dataset.tokens, lambda t: read(t) if t in files else None, bev_cfg))
+
+
+def scoring_scenes(root: str | Path, split: str, metric_cache: str | Path | None = None):
+    """(token -> file, read(token) -> ScoringScene) of a split's scoring scenes: `<root>/scoring_scenes/<split>/`
+    (synthetic worlds) or, with `metric_cache`, a NAVSIM metric-cache folder. Empty when there are none."""
+    from mojito.scoring import iter_metric_cache_folder, load_metric_cache, load_scene
+
+    if metric_cache is not None:
+        files = dict(iter_metric_cache_folder(metric_cache))
+        return files, lambda t: load_metric_cache(files[t])
+    folder = Path(root) / SCORING_SCENES / split
+    files = {p.stem: p for p in folder.glob("*.npz")} if folder.is_dir() else {}
+    return files, lambda t: load_scene(files[t])
 
 
 class StatusOnly(Dataset):
@@ -133,23 +140,14 @@ def eval_scenes(root: str | Path, split: str, model_config: Any = None, *, metri
 
     Scoring scenes come from `<root>/scoring_scenes/<split>/` (synthetic worlds) or, with `metric_cache`, from a
     NAVSIM metric-cache folder (scenes without a cache entry are skipped, as NAVSIM skips them)."""
-    from mojito.scoring import iter_metric_cache_folder, load_metric_cache, load_scene
-
     cfg = feature_config(model_config) if model_config is not None else _default_feature_config()
-    if metric_cache is not None:
-        files = dict(iter_metric_cache_folder(metric_cache))
-        loader = _loader(root, split)
-        tokens = [t for t in loader.tokens if t in files]
-        if not tokens:
-            raise ValueError(f"no scene of split {split!r} has an entry in the metric cache {metric_cache}")
-        read = lambda t: load_metric_cache(files[t])  # noqa: E731
-    else:
-        folder = Path(root) / SCORING_SCENES / split
-        if not folder.is_dir():
-            raise ValueError(f"{folder}: no scoring scenes; pass --metric-cache for a NAVSIM root")
-        loader = _loader(root, split)
-        tokens = [t for t in loader.tokens if (folder / f"{t}.npz").exists()]
-        read = lambda t: load_scene(folder / f"{t}.npz")  # noqa: E731
+    files, read = scoring_scenes(root, split, metric_cache)
+    loader = _loader(root, split)
+    tokens = [t for t in loader.tokens if t in files]
+    if not tokens:
+        where = metric_cache if metric_cache is not None else Path(root) / SCORING_SCENES / split
+        raise ValueError(f"no scene of split {split!r} has a scoring scene in {where}"
+                         + ("" if metric_cache is not None else "; pass --metric-cache for a NAVSIM root"))
     if limit:
         tokens = tokens[:limit]
     from mojito.data import FeatureCache, FeatureDataset
