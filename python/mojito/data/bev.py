@@ -16,6 +16,11 @@ import numpy as np
 from tqdm import tqdm
 
 BEV_CHANNELS = ("drivable", "route", "vehicle", "vulnerable", "static", "red_light")
+BOX_CHANNELS = {  # channel -> the nuPlan object types drawn in it
+    "vehicle": ("VEHICLE",),
+    "vulnerable": ("PEDESTRIAN", "BICYCLE"),
+    "static": ("TRAFFIC_CONE", "BARRIER", "CZONE_SIGN", "GENERIC_OBJECT"),
+}
 IGNORE = 255  # a raster of IGNORE: no scoring scene for this token, the loss skips it
 
 
@@ -54,40 +59,39 @@ class BevConfig:
 def bev_target(scene, cfg: BevConfig = BevConfig()) -> np.ndarray:
     """The (len(BEV_CHANNELS), H, W) uint8 raster of a `mojito.scoring.ScoringScene` at its first frame."""
     from mojito import _core
+    from mojito.scoring.scene import OBJECT_TYPES
 
     x, y, yaw = (float(v) for v in scene.ego_state[:3])
     c, s = np.cos(yaw), np.sin(yaw)
     local = cfg.cell_centres()
     world = local @ np.array([[c, s], [-s, c]]) + (x, y)  # rows: R(yaw) @ p + t
     out = np.zeros((len(BEV_CHANNELS), local.shape[0]), np.uint8)
+    lo, hi = world.min(axis=0), world.max(axis=0)
 
-    def fill(channel: int, polys) -> None:
-        lo, hi = world.min(axis=0), world.max(axis=0)
-        for p in range(len(polys)):
+    def fill(channel: str, polys, which: Iterable[int]) -> None:
+        for p in which:
             r0, r1 = polys.poly_ring_start[p], polys.poly_ring_start[p + 1]
             v0, v1 = polys.ring_start[r0], polys.ring_start[r1]
             ring = polys.xy[v0:v1]
             if (ring.max(axis=0) < lo).any() or (ring.min(axis=0) > hi).any():
                 continue
             inside = _core.points_in_polygon(world, np.ascontiguousarray(ring), polys.ring_start[r0:r1 + 1] - v0)
-            out[channel, inside >= 0] = 1
+            out[BEV_CHANNELS.index(channel), inside >= 0] = 1
 
-    fill(0, scene.map_polygons)
-    red_now = np.flatnonzero(scene.red_light_step == 0)
-    if len(red_now):
-        fill(5, _subset(scene.red_light_polygons, red_now))
+    fill("drivable", scene.map_polygons, range(len(scene.map_polygons)))
+    fill("red_light", scene.red_light_polygons, np.flatnonzero(scene.red_light_step == 0))
     if len(scene.centerline) >= 2:
         _, dist = _core.polyline_project(np.ascontiguousarray(scene.centerline[:, :2]), world)
-        out[1, dist <= cfg.route_halfwidth] = 1
+        out[BEV_CHANNELS.index("route"), dist <= cfg.route_halfwidth] = 1
     now = scene.box_step == 0
     pose, size = scene.box_pose[now], scene.box_size[now]
     kinds = scene.track_types[scene.box_track[now]]
-    for channel, types in ((2, (0,)), (3, (1, 2)), (4, (3, 4, 5, 6))):
-        sel = np.isin(kinds, types)
-        out[channel] |= _boxes_mask(world, pose[sel], size[sel])
-        centres = (pose[sel, :2] - (x, y)) @ np.array([[c, -s], [s, c]])  # global -> ego frame
-        cells = cfg.cell_of(centres)
-        out[channel, cells[cells >= 0]] = 1  # objects smaller than a cell still mark the cell they stand in
+    for channel, types in BOX_CHANNELS.items():
+        sel = np.isin(kinds, [OBJECT_TYPES[k] for k in types])
+        row = out[BEV_CHANNELS.index(channel)]
+        row |= _boxes_mask(world, pose[sel], size[sel])
+        cells = cfg.cell_of((pose[sel, :2] - (x, y)) @ np.array([[c, -s], [s, c]]))  # centres, ego frame
+        row[cells[cells >= 0]] = 1  # objects smaller than a cell still mark the cell they stand in
     return out.reshape(len(BEV_CHANNELS), *cfg.grid)
 
 
@@ -113,12 +117,3 @@ def _boxes_mask(points: np.ndarray, pose: np.ndarray, size: np.ndarray) -> np.nd
     along, across = d[..., 0] * c + d[..., 1] * s, -d[..., 0] * s + d[..., 1] * c
     inside = (np.abs(along) <= size[:, 0:1] / 2) & (np.abs(across) <= size[:, 1:2] / 2)
     return inside.any(axis=0).astype(np.uint8)
-
-
-def _subset(polys, keep: np.ndarray):
-    """The polygons `keep` of a PolygonSet, as a new PolygonSet."""
-    from mojito.scoring.scene import PolygonSet
-
-    rings = [[polys.xy[polys.ring_start[r]:polys.ring_start[r + 1]]
-              for r in range(polys.poly_ring_start[p], polys.poly_ring_start[p + 1])] for p in keep]
-    return PolygonSet.from_list([(r[0], r[1:]) for r in rings])
