@@ -153,6 +153,41 @@ def test_scene_without_any_real_pillar_is_finite():
     assert torch.isfinite(model(batch, x, t)).all()
 
 
+def uni3d_pointnet(enc, points: torch.Tensor) -> torch.Tensor:
+    """Uni3D's group encoder as its authors write it: channel-major 1x1 convolutions, max-pooling, the global
+    feature concatenated in front of every point's (the reference MiniPointNet's point-major form must equal)."""
+    f = enc.first_conv(points.transpose(1, 2))
+    g = f.max(dim=2, keepdim=True).values.expand_as(f)
+    return enc.second_conv(torch.cat([g, f], dim=1)).max(dim=2).values
+
+
+@pytest.mark.parametrize("mode", ["train", "eval"])
+def test_point_major_pointnet_equals_uni3d_convolutions(mode):
+    from mojito.model.layers import MiniPointNet
+
+    torch.manual_seed(0)
+    enc = MiniPointNet(3, 16, 24, 40)
+    with torch.no_grad():  # non-trivial BatchNorm affine and running statistics
+        for bn in (enc.first_conv[1], enc.second_conv[1]):
+            bn.weight.uniform_(0.5, 1.5), bn.bias.normal_(0, 0.3)
+            bn.running_mean.normal_(0, 0.3), bn.running_var.uniform_(0.5, 2.0)
+    twin = MiniPointNet(3, 16, 24, 40)
+    twin.load_state_dict(enc.state_dict())
+    getattr(enc, mode)(), getattr(twin, mode)()
+    points = torch.randn(37, 9, 3)
+    points[3, 5:] = points[3, :1]  # a padded pillar: repeated points tie in the max-pool
+    a_in, b_in = points.clone().requires_grad_(), points.clone().requires_grad_()
+    a, b = enc(a_in), uni3d_pointnet(twin, b_in)
+    torch.testing.assert_close(a, b, atol=1e-5, rtol=1e-5)
+    weight = torch.randn_like(a)
+    (a * weight).sum().backward(), (b * weight).sum().backward()
+    torch.testing.assert_close(a_in.grad.sum(1), b_in.grad.sum(1), atol=1e-5, rtol=1e-5)
+    for (name, pa), pb in zip(enc.named_parameters(), twin.parameters()):
+        torch.testing.assert_close(pa.grad, pb.grad, atol=1e-4, rtol=1e-4, msg=name)
+    for (name, sa), sb in zip(enc.named_buffers(), twin.buffers()):
+        torch.testing.assert_close(sa, sb, msg=name)  # the same running statistics in training
+
+
 def sensor_outputs(model: Mojito, batch, x, t) -> list[torch.Tensor]:
     """Image and LiDAR streams after every non-final joint attention, captured with forward hooks."""
     seen = []

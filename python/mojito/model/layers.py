@@ -186,7 +186,16 @@ class EvaBlock(nn.Module):
 
 
 class MiniPointNet(nn.Module):
-    """Uni3D group encoder: shared point MLP, max-pool, concat global, MLP, max-pool: (V, N, F) -> (V, C)."""
+    """Uni3D group encoder: shared point MLP, max-pool, concat global, MLP, max-pool: (V, N, F) -> (V, C).
+
+    The parameters are Uni3D's (1x1 Conv1d + BatchNorm1d, so its checkpoints load as they are), but the
+    forward runs point-major as matrix products: a 1x1 convolution is a Linear over channels, and BatchNorm1d
+    over (V*N, C) normalises with the same per-channel statistics as over (V, C, N). The concatenated global
+    feature is constant along a pillar, so its half of the second layer runs once per pillar instead of once
+    per point. Max-pooling with `max` (as Uni3D), whose backward scatters to the arg-max, not `amax`, whose
+    backward compares every point with the maximum. Together about 2x faster on a CPU than the channel-major
+    convolutions, for the same function.
+    """
 
     def __init__(self, in_dim: int, hidden: int, mid: int, out: int) -> None:
         super().__init__()
@@ -195,11 +204,21 @@ class MiniPointNet(nn.Module):
         self.second_conv = nn.Sequential(
             nn.Conv1d(2 * mid, out, 1), nn.BatchNorm1d(out), nn.ReLU(inplace=True), nn.Conv1d(out, out, 1))
 
+    @staticmethod
+    def _norm_relu(bn: nn.Module, x: Tensor) -> Tensor:
+        return F.relu(bn(x.reshape(-1, x.shape[-1])).view_as(x))
+
     def forward(self, points: Tensor) -> Tensor:
-        f = self.first_conv(points.transpose(1, 2))  # (V, mid, N)
-        g = f.amax(dim=2, keepdim=True).expand_as(f)  # (V, mid, N)
-        f = self.second_conv(torch.cat([g, f], dim=1))  # (V, out, N)
-        return f.amax(dim=2)  # (V, out)
+        c0, bn0, _, c1 = self.first_conv
+        c2, bn2, _, c3 = self.second_conv
+        f = F.linear(points, c0.weight[..., 0], c0.bias)  # (V, N, hidden)
+        f = F.linear(self._norm_relu(bn0, f), c1.weight[..., 0], c1.bias)  # (V, N, mid)
+        mid = f.shape[-1]
+        w2 = c2.weight[..., 0]  # (out, 2 mid): [global | point] columns, the order of Uni3D's concat
+        g = F.linear(f.max(dim=1).values, w2[:, :mid], c2.bias)  # (V, out), once per pillar
+        f = F.linear(f, w2[:, mid:]) + g[:, None, :]  # (V, N, out)
+        f = F.linear(self._norm_relu(bn2, f), c3.weight[..., 0], c3.bias)
+        return f.max(dim=1).values  # (V, out)
 
 
 class PillarEmbed(nn.Module):
