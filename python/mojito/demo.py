@@ -40,7 +40,7 @@ class DemoConfig:
     test_logs: int = 18  # held out, for the report: 198 scenes, 82 navtest-style (6 logs gave 23: two seeds 9.6 apart)
     camera_width: int = 160  # rendered camera size: the stitched crop (340 x 86) still exceeds the 256 x 64 input
     camera_height: int = 90
-    steps: int = 700  # MOJITO-tiny optimiser steps (506 s of a 10.7-minute demo on 2 cores)
+    steps: int = 700  # MOJITO-tiny optimiser steps (295 s of a 6.5-minute demo on 2 cores; more did not help)
     batch_size: int = 16
     lr: float = 1e-3  # peak lr (the paper's 6e-4 @ 512 would be 3.75e-5 at this batch: far too slow from scratch)
     ema_decay: float = 0.995  # MOJITO plans with the EMA of its weights (the MLP baseline is NAVSIM's: no EMA)
