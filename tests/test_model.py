@@ -155,7 +155,7 @@ def test_scene_without_any_real_pillar_is_finite():
 
 def uni3d_pointnet(enc, points: torch.Tensor) -> torch.Tensor:
     """Uni3D's group encoder as its authors write it: channel-major 1x1 convolutions, max-pooling, the global
-    feature concatenated in front of every point's (the reference MiniPointNet's point-major form must equal)."""
+    feature concatenated in front of every point's: what MiniPointNet's point-major forward must equal."""
     f = enc.first_conv(points.transpose(1, 2))
     g = f.max(dim=2, keepdim=True).values.expand_as(f)
     return enc.second_conv(torch.cat([g, f], dim=1)).max(dim=2).values

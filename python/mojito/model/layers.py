@@ -193,8 +193,8 @@ class MiniPointNet(nn.Module):
     over (V*N, C) normalises with the same per-channel statistics as over (V, C, N). The concatenated global
     feature is constant along a pillar, so its half of the second layer runs once per pillar instead of once
     per point. Max-pooling with `max` (as Uni3D), whose backward scatters to the arg-max, not `amax`, whose
-    backward compares every point with the maximum. Together about 2x faster on a CPU than the channel-major
-    convolutions, for the same function.
+    backward compares every point with the maximum. Together 1.7x faster on a CPU than the channel-major
+    convolutions (forward + backward, RESULTS.md), for the same function.
     """
 
     def __init__(self, in_dim: int, hidden: int, mid: int, out: int) -> None:
