@@ -4,7 +4,7 @@ Steps: synthesise a small world (camera JPEGs, LiDAR PCDs and scoring scenes in 
 the feature cache, train MOJITO-tiny and the ego-status MLP on the training logs, evaluate both and constant
 velocity on held-out logs with the PDM scorer (v1 PDMS and v2 EPDMS), and write `report.md` with the tables
 and figures (BEV views with every plan, the camera strip with MOJITO's plan projected, the loss curves).
-Sized to finish in about eleven minutes on 2 CPU cores (10 min 44 s measured, RESULTS.md).
+Sized to finish in about eight minutes on 2 CPU cores (8 min 14 s measured, RESULTS.md).
 """
 
 from __future__ import annotations
@@ -37,10 +37,12 @@ class DemoConfig:
     seed: int = 0
     train_logs: int = 48  # synthetic logs for training (11 scenes each)
     val_logs: int = 1  # for validation loss and PDMS during training
-    test_logs: int = 18  # held out, for the report: 198 scenes, 82 navtest-style (6 logs gave 23: two seeds 9.6 apart)
+    # held out, for the report: 528 scenes, 224 navtest-style. With 18 logs (82 navtest-style scenes) one log's
+    # bend decided 7 of the MLP's 8.7 lost points, and the gap to MOJITO read 4.6-6.2 points smaller (RESULTS.md)
+    test_logs: int = 48
     camera_width: int = 160  # rendered camera size: the stitched crop (340 x 86) still exceeds the 256 x 64 input
     camera_height: int = 90
-    steps: int = 700  # MOJITO-tiny optimiser steps (295 s of a 6.5-minute demo on 2 cores; more did not help)
+    steps: int = 700  # MOJITO-tiny optimiser steps (341 s of an 8-minute demo on 2 cores; more did not help)
     batch_size: int = 16
     lr: float = 1e-3  # peak lr (the paper's 6e-4 @ 512 would be 3.75e-5 at this batch: far too slow from scratch)
     ema_decay: float = 0.995  # MOJITO plans with the EMA of its weights (the MLP baseline is NAVSIM's: no EMA)
