@@ -167,14 +167,15 @@ PRESETS: dict[str, MojitoConfig] = {
     # Pinned for the data and training engineers: 64 x 256 images (4 x 16 patches), 64 pillars x 32 points x 3.
     # Trained from scratch, so nothing is frozen and the paper's regularisers are off; about 4.7 M parameters.
     # 64 LiDAR tokens (as many as image tokens) make a CPU training step 1.8x cheaper than 128 did. Sensor
-    # dropout 0.25: on a few hundred training scenes the tiny planner otherwise memorises scenes through the
-    # sensors and under-brakes where the ego's own deceleration says stop (88.2 vs 85.7 PDMS on 82 hard
-    # held-out scenes, mean of six runs against one).
+    # dropout 0.5: on a few hundred training scenes the tiny planner otherwise memorises scenes through the
+    # sensors and under-brakes where the ego's own deceleration says stop. 0.25 over none: 88.2 vs 85.7 PDMS on 82
+    # hard held-out scenes (six runs against one); 0.5 over 0.25: 82.5 vs 78.0 on 224 (two seeds each), and
+    # 81.4 vs 79.4 over every variant tried (six runs against seven; RESULTS.md, 2026-12-18).
     "tiny": MojitoConfig(
         depth=4, width=128, heads=2, joint_heads=4, action_heads=4,
         image_size=(64, 256), num_pillars=64, points_per_pillar=32, point_features=3,
         pointnet_dims=(32, 64, 128), lidar_pos_hidden=32,
         freeze="none", drop_path=0.0, action_attn_dropout=0.0, rope_rescale=1.0, layerscale_init=0.1,
-        sensor_dropout=0.25,
+        sensor_dropout=0.5,
     ),
 }
