@@ -1,0 +1,221 @@
+"""How many PDMS points can perception add on a world? Privileged ego-status MLPs, and a camera probe.
+
+    python benchmarks/perception_headroom.py --train-world runs/demo/world --test-world runs/demo/world [--probe]
+
+Oracle part: NAVSIM's ego-status MLP (3 x 512, ReLU, L1 on the 8 x 3 plan; the demo's schedule: 1500 steps
+at batch 16, lr 1e-3 with warm-up and cosine to 2e-5) is trained again with extra inputs read from each
+scene's scoring scene at t0: the route centreline ahead, the nearest object in the ego's lane and in the
+lanes beside it, the nearest red light. Every variant is scored with `mojito.evaluate` on the test world's
+navtest-style scenes (constant velocity PDMS < 0.8). A fact's gain over the plain MLP is what a planner of
+this kind gains from perceiving that fact perfectly, on that much training data.
+
+Probe part (--probe): can the camera strip tell where the route goes? A small CNN regresses the route points
+10-40 m ahead from the image and the status; its held-out error is compared with an MLP on the status
+alone. Error below the status-only one means the camera's road cue transfers to unseen logs.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+from torch import nn
+
+from mojito import splits
+from mojito.agents import ConstantVelocityAgent
+from mojito.evaluate import EvalScene, evaluate, hard_subset, score_plans, subset
+from mojito.model import MojitoConfig
+from mojito.train import TrainConfig, lr_at
+
+FACTS = {  # name -> inputs it adds
+    "route": "route centreline points 5, 10, 15, 20, 30, 40 m ahead (x, y)",
+    "route_near": "route points 5-20 m ahead only",
+    "route_far": "route points 30 and 40 m ahead only",
+    "lead": "nearest object ahead within 2 m of the route, and within 2-5 m: distance, offset, relative speed",
+    "light": "nearest red light ahead within 3 m of the route: distance",
+}
+ROUTE_DISTANCES = {"route": (5, 10, 15, 20, 30, 40), "route_near": (5, 10, 15, 20), "route_far": (30, 40)}
+PROBE_DISTANCES = (10, 20, 30, 40)
+NONE = 3.0  # "nothing within 60 m": the normalised distance of an absent object
+COLUMNS = ("NC", "v1_no_at_fault_collisions"), ("DAC", "v1_drivable_area_compliance"), \
+    ("TTC", "v1_time_to_collision_within_bound"), ("EP", "v1_ego_progress"), ("PDMS", "v1_score")
+
+
+def to_ego(xy: np.ndarray, ego: np.ndarray) -> np.ndarray:
+    """Global (..., 2) points in the frame of the ego state (x, y, heading, ...)."""
+    c, s = math.cos(ego[2]), math.sin(ego[2])
+    d = xy - ego[:2]
+    return np.stack([c * d[..., 0] + s * d[..., 1], -s * d[..., 0] + c * d[..., 1]], axis=-1)
+
+
+def route_points(scene, distances) -> np.ndarray:
+    """(len(distances), 2) ego-frame points of the route centreline at these arc lengths ahead of the ego."""
+    line = to_ego(scene.centerline[:, :2], scene.ego_state)
+    start = int(np.argmin((line ** 2).sum(1)))
+    arc = np.r_[0.0, np.cumsum(np.linalg.norm(np.diff(line[start:], axis=0), axis=1))]
+    idx = np.minimum(np.searchsorted(arc, distances), len(arc) - 1)
+    return line[start + idx].astype(np.float32)
+
+
+def _route_offset(line: np.ndarray, p: np.ndarray) -> float:
+    """Lateral offset of an ego-frame point from the nearest route point."""
+    return float(p[1] - line[int(np.argmin(((line - p) ** 2).sum(1))), 1])
+
+
+def privileged(scene, facts: tuple[str, ...]) -> np.ndarray:
+    """The scene's privileged inputs at t0 (step 0 of the scoring scene), scaled to about unit range."""
+    ego = scene.ego_state
+    line = to_ego(scene.centerline[:, :2], ego)
+    out: list[float] = []
+    for fact in facts:
+        if fact in ROUTE_DISTANCES:
+            out += list((route_points(scene, ROUTE_DISTANCES[fact]) / 20.0).ravel())
+        elif fact == "lead":
+            now = scene.box_step == 0
+            pos = to_ego(scene.box_pose[now, :2], ego)
+            c, s = math.cos(ego[2]), math.sin(ego[2])
+            vx = c * scene.box_velocity[now, 0] + s * scene.box_velocity[now, 1]
+            for lo, hi in ((0.0, 2.0), (2.0, 5.0)):
+                best = None
+                for p, v in zip(pos, vx):
+                    off = _route_offset(line, p) if 0 < p[0] <= 60 else math.inf
+                    if lo <= abs(off) < hi and (best is None or p[0] < best[0]):
+                        best = (p[0], off, v)
+                out += [0.0, NONE, 0.0, 0.0] if best is None else [1.0, best[0] / 20, best[1] / 2, (best[2] - ego[3]) / 10]
+        elif fact == "light":
+            dist = [p[0] for k in np.nonzero(scene.red_light_step == 0)[0]
+                    for p in [to_ego(scene.red_light_polygons.exterior(k).mean(0), ego)]
+                    if 0 < p[0] < 60 and abs(_route_offset(line, p)) < 3]
+            out += [0.0, NONE] if not dist else [1.0, min(dist) / 20]
+        else:
+            raise ValueError(f"unknown fact {fact!r}; choose from {sorted(FACTS)}")
+    return np.asarray(out, np.float32)
+
+
+def mlp(inputs: int, outputs: int, hidden: int = 512, depth: int = 3) -> nn.Sequential:
+    """NAVSIM's ego-status MLP structure (ReLU hidden layers) with `inputs` inputs."""
+    layers: list[nn.Module] = []
+    for i in range(depth):
+        layers += [nn.Linear(inputs if i == 0 else hidden, hidden), nn.ReLU()]
+    return nn.Sequential(*layers, nn.Linear(hidden, outputs))
+
+
+@dataclass
+class Schedule:
+    """The demo's MLP schedule (`mojito demo`: 1500 steps, batch 16, lr 1e-3 -> 2e-5)."""
+
+    steps: int = 1500
+    batch_size: int = 16
+    lr: float = 1e-3
+
+    def train(self, model: nn.Module, inputs: tuple[torch.Tensor, ...], target: torch.Tensor, seed: int) -> nn.Module:
+        """L1 regression of `target` from `inputs` (passed to model(*inputs)) with AdamW, as `mojito train`."""
+        cfg = TrainConfig(agent="ego_mlp", max_steps=self.steps, warmup_steps=max(1, self.steps // 20),
+                          batch_size=self.batch_size, lr=self.lr, min_lr=self.lr / 50)
+        opt = torch.optim.AdamW(model.parameters(), lr=self.lr, weight_decay=1e-4)
+        gen = torch.Generator().manual_seed(seed)
+        model.train()
+        for step in range(self.steps):
+            for group in opt.param_groups:
+                group["lr"] = lr_at(step, cfg)
+            idx = torch.randint(0, len(target), (self.batch_size,), generator=gen)
+            loss = (model(*(x[idx] for x in inputs)) - target[idx]).abs().mean()
+            opt.zero_grad()
+            loss.backward()
+            opt.step()
+        return model.eval()
+
+
+def oracle(train: list[EvalScene], test: list[EvalScene], hard: list[int], variants: list[tuple[str, ...]],
+           seeds: list[int], schedule: Schedule) -> None:
+    """Train and score one privileged MLP per variant and seed; print one table row each."""
+    target = torch.stack([s.features["target"] for s in train]).float().flatten(1)
+    print("| inputs | seed | " + " | ".join(c for c, _ in COLUMNS) + " | PDMS, all |")
+    print("|---" * (len(COLUMNS) + 3) + "|")
+    for facts in variants:
+        def inputs(scenes):
+            return torch.stack([torch.cat([s.features["status"].float(), torch.from_numpy(privileged(s.scene, facts))])
+                                for s in scenes])
+        x, x_test = inputs(train), inputs(test)
+        for seed in seeds:
+            torch.manual_seed(seed)
+            model = schedule.train(mlp(x.shape[1], target.shape[1]), (x,), target, seed)
+            with torch.no_grad():
+                plans = model(x_test).view(len(test), -1, 3).double().numpy()
+            result = score_plans(test, {s.token: p for s, p in zip(test, plans)}, "oracle")
+            h = subset(result, hard)
+            cells = " | ".join(f"{100 * h.mean(key):.1f}" for _, key in COLUMNS)
+            print(f"| status{''.join(' + ' + f for f in facts)} | {seed} | {cells} | {100 * result.pdms:.1f} |", flush=True)
+
+
+class RouteProbe(nn.Module):
+    """Route points from the camera strip (4 stride-2 conv layers) and the status, or from the status alone."""
+
+    def __init__(self, image_size: tuple[int, int] | None, outputs: int) -> None:
+        super().__init__()
+        ch = (3, 24, 48, 64, 96)
+        self.cnn = None if image_size is None else nn.Sequential(*[
+            m for i in range(4) for m in (nn.Conv2d(ch[i], ch[i + 1], 3, 2, 1), nn.BatchNorm2d(ch[i + 1]), nn.ReLU())])
+        feat = 0 if image_size is None else ch[-1] * (image_size[0] // 16) * (image_size[1] // 16)
+        self.head = nn.Sequential(nn.Linear(8 + feat, 256), nn.ReLU(), nn.Linear(256, outputs))
+
+    def forward(self, image: torch.Tensor, status: torch.Tensor) -> torch.Tensor:
+        x = status if self.cnn is None else torch.cat([status, self.cnn(image).flatten(1)], dim=1)
+        return self.head(x)
+
+
+def probe(train: list[EvalScene], test: list[EvalScene], image_size: tuple[int, int], seed: int) -> None:
+    """Held-out |error| (m) of the route points, status alone against camera + status."""
+    def tensors(scenes):
+        return (torch.stack([s.features["image"] for s in scenes]).float(),
+                torch.stack([s.features["status"] for s in scenes]).float(),
+                torch.from_numpy(np.stack([route_points(s.scene, PROBE_DISTANCES) for s in scenes])).flatten(1))
+    train_t, test_t = tensors(train), tensors(test)
+    schedule = Schedule(batch_size=32)
+    print(f"\n| probe input | {' | '.join(f'lateral error at {d} m' for d in PROBE_DISTANCES)} | "
+          f"longitudinal error at {PROBE_DISTANCES[-1]} m | train lateral error at {PROBE_DISTANCES[-1]} m |")
+    print("|---" * (len(PROBE_DISTANCES) + 3) + "|")
+    for name, size in (("status", None), ("camera + status", image_size)):
+        torch.manual_seed(seed)
+        model = schedule.train(RouteProbe(size, 2 * len(PROBE_DISTANCES)), train_t[:2], train_t[2], seed)
+        with torch.no_grad():
+            def err(t):
+                pred = torch.cat([model(t[0][i:i + 64], t[1][i:i + 64]) for i in range(0, len(t[0]), 64)])
+                return (pred - t[2]).abs().view(len(t[0]), -1, 2).mean(0)  # (points, xy)
+            e, e_train = err(test_t), err(train_t)
+        lateral = " | ".join(f"{v:.2f}" for v in e[:, 1].tolist())
+        print(f"| {name} | {lateral} | {e[-1, 0]:.2f} | {e_train[-1, 1]:.2f} |", flush=True)
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--train-world", required=True, help="world whose train split trains the MLPs")
+    p.add_argument("--test-world", required=True, help="world whose test split scores them")
+    p.add_argument("--variants", nargs="+", default=["", "route", "route_near", "route_far", "lead", "light",
+                                                     "route+lead+light"],
+                   help=f"'+'-joined facts ('' = status only) from {sorted(FACTS)}")
+    p.add_argument("--seeds", type=int, nargs="+", default=[0, 1])
+    p.add_argument("--probe", action="store_true", help="also run the camera probe (a few minutes on a CPU)")
+    p.add_argument("--threads", type=int, default=1)
+    a = p.parse_args()
+    torch.set_num_threads(a.threads)
+    variants = [tuple(f for f in v.split("+") if f) for v in a.variants]
+    for facts in variants:
+        for f in facts:
+            if f not in FACTS:
+                p.error(f"unknown fact {f!r}; choose from {sorted(FACTS)}")
+    model_cfg = MojitoConfig.preset("tiny")
+    train = splits.eval_scenes(a.train_world, "train", model_cfg, progress=False)
+    test = splits.eval_scenes(a.test_world, "test", model_cfg, progress=False)
+    hard = hard_subset(test, evaluate(ConstantVelocityAgent(), test, "cv"))
+    print(f"{len(train)} training scenes; {len(test)} held-out scenes, {len(hard)} navtest-style (PDMS in %)\n")
+    oracle(train, test, hard, variants, a.seeds, Schedule())
+    if a.probe:
+        probe(train, test, model_cfg.image_size, a.seeds[0])
+
+
+if __name__ == "__main__":
+    main()
