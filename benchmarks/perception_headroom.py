@@ -196,7 +196,7 @@ def main() -> None:
     p.add_argument("--test-world", required=True, help="world whose test split scores them")
     p.add_argument("--variants", nargs="+", default=["", "route", "route_near", "route_far", "lead", "light",
                                                      "route+lead+light"],
-                   help=f"'+'-joined facts ('' = status only) from {sorted(FACTS)}")
+                   help="'+'-joined facts ('' = status only): " + "; ".join(f"{k}: {v}" for k, v in FACTS.items()))
     p.add_argument("--seeds", type=int, nargs="+", default=[0, 1])
     p.add_argument("--probe", action="store_true", help="also run the camera probe (a few minutes on a CPU)")
     p.add_argument("--threads", type=int, default=1)
