@@ -15,10 +15,10 @@ import numpy as np
 import torch
 from mojito.agents import load_checkpoint_model
 from mojito.data.dataset import collate
-from mojito.diversity import mean_pairwise_fde, mode_diversity
-from mojito.planning_cli import command_following
-from mojito.viz import attention_maps
-from mojito.worlds import Split
+from mojito.eval.diversity import mean_pairwise_fde, mode_diversity
+from mojito.eval.instructions import command_following
+from mojito.report.qualitative import attention_maps
+from mojito.data.split import Split
 
 
 def main() -> None:

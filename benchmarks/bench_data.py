@@ -1,7 +1,7 @@
 """Data pipeline figures: synthesising a world, building a feature cache, reading batches from it, and the
 PDM scores of the expert and of constant velocity on the world's scoring scenes.
 
-    python benchmarks/bench_data.py --logs 10 --workers 2 --synth-only  # 110 scenes at 1920x1080 (issue 5's bar)
+    python benchmarks/bench_data.py --logs 10 --workers 2 --synth-only  # 110 scenes at 1920x1080
     python benchmarks/bench_data.py --profile                           # where one log's CPU time goes
     python benchmarks/bench_data.py --logs 10 --width 384 --height 216 --preset tiny
     python benchmarks/bench_data.py --score-only --logs 60 --seed 0     # scores only (no sensors rendered)
@@ -22,10 +22,10 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from mojito.data import FeatureCache, FeatureConfig, FeatureDataset, SceneFilter, SceneLoader, SynthConfig, collate
-from mojito.data import synthesize
-from mojito.data.synth import log_frames, scoring_scenes
-from mojito.data.world import make_world
+from mojito.data import FeatureCache, FeatureConfig, FeatureDataset, SceneFilter, SceneLoader, collate
+from mojito.synth import SynthConfig, synthesize
+from mojito.synth.writer import log_frames, scoring_scenes
+from mojito.synth.world import make_world
 
 
 def cpu_seconds() -> float:
@@ -59,9 +59,9 @@ def profile(cfg: SynthConfig, index: int = 0) -> None:
     """Process CPU seconds of each stage of writing one log (what `synth._write_log` does, stage by stage)."""
     from PIL import Image
 
-    from mojito.data import synth
-    from mojito.data.render import CAMERA_MOUNTS, cast_lidar, paint_ground, render_camera, scene_boxes
-    from mojito.data.world import FRAME_STEPS
+    from mojito.synth import writer as synth
+    from mojito.synth.render import CAMERA_MOUNTS, cast_lidar, paint_ground, render_camera, scene_boxes
+    from mojito.synth.world import FRAME_STEPS
     from mojito.lidar import write_pcd
     from mojito.scoring.scene import save_scene
 
@@ -81,7 +81,7 @@ def profile(cfg: SynthConfig, index: int = 0) -> None:
         lap("frame dicts")
         texture = paint_ground(world, res=cfg.ground_res, seed=cfg.seed * 1000 + index)
         lap("ground painting")
-        recorded = synth.recorded_frames(cfg) if hasattr(synth, "recorded_frames") else range(len(frames))
+        recorded = synth.recorded_frames(cfg)
         poses = world.ego_pose()
         for f in recorded:
             step = f * FRAME_STEPS

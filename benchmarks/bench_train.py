@@ -1,4 +1,4 @@
-"""Training throughput (samples/s) of a MOJITO preset through `mojito.train.train`, on CPU or GPU.
+"""Training throughput (samples/s) of a MOJITO preset through `mojito.training.train`, on CPU or GPU.
 
     python benchmarks/bench_train.py --preset tiny --batch-size 32 --steps 30 [--device cuda] [--set depth=4]
 
@@ -20,7 +20,7 @@ import torch
 import yaml
 
 from mojito.model import MojitoConfig, example_batch
-from mojito.train import TrainConfig, train
+from mojito.training import TrainConfig, train
 
 
 class _Batches(torch.utils.data.Dataset):

@@ -5,7 +5,7 @@
 Oracle part: NAVSIM's ego-status MLP (3 x 512, ReLU, L1 on the 8 x 3 plan; the demo's schedule: 1500 steps
 at batch 16, lr 1e-3 with warm-up and cosine to 2e-5) is trained again with extra inputs read from each
 scene's scoring scene at t0: the route centreline ahead, the nearest object in the ego's lane and in the
-lanes beside it, the nearest red light. Every variant is scored with `mojito.evaluate` on the test world's
+lanes beside it, the nearest red light. Every variant is scored with `mojito.eval.evaluate` on the test world's
 navtest-style scenes (constant velocity PDMS < 0.8). A fact's gain over the plain MLP is what a planner of
 this kind gains from perceiving that fact perfectly, on that much training data.
 
@@ -24,11 +24,13 @@ import numpy as np
 import torch
 from torch import nn
 
-from mojito import splits
 from mojito.agents import ConstantVelocityAgent
-from mojito.evaluate import EvalScene, evaluate, hard_subset, score_plans, subset
+from mojito.data.split import Split
+from mojito.eval.evaluate import evaluate, hard_subset, score_plans, subset
+from mojito.eval.scenes import EvalScene, eval_scenes
+from mojito.geometry import to_local
 from mojito.model import MojitoConfig
-from mojito.train import TrainConfig, lr_at
+from mojito.training import TrainConfig, lr_at
 
 FACTS = {  # name -> inputs it adds
     "route": "route centreline points 5, 10, 15, 20, 30, 40 m ahead (x, y)",
@@ -44,16 +46,9 @@ COLUMNS = ("NC", "v1_no_at_fault_collisions"), ("DAC", "v1_drivable_area_complia
     ("TTC", "v1_time_to_collision_within_bound"), ("EP", "v1_ego_progress"), ("PDMS", "v1_score")
 
 
-def to_ego(xy: np.ndarray, ego: np.ndarray) -> np.ndarray:
-    """Global (..., 2) points in the frame of the ego state (x, y, heading, ...)."""
-    c, s = math.cos(ego[2]), math.sin(ego[2])
-    d = xy - ego[:2]
-    return np.stack([c * d[..., 0] + s * d[..., 1], -s * d[..., 0] + c * d[..., 1]], axis=-1)
-
-
 def route_points(scene, distances) -> np.ndarray:
     """(len(distances), 2) ego-frame points of the route centreline at these arc lengths ahead of the ego."""
-    line = to_ego(scene.centerline[:, :2], scene.ego_state)
+    line = to_local(scene.centerline[:, :2], scene.ego_state)
     start = int(np.argmin((line ** 2).sum(1)))
     arc = np.r_[0.0, np.cumsum(np.linalg.norm(np.diff(line[start:], axis=0), axis=1))]
     idx = np.minimum(np.searchsorted(arc, distances), len(arc) - 1)
@@ -68,14 +63,14 @@ def _route_offset(line: np.ndarray, p: np.ndarray) -> float:
 def privileged(scene, facts: tuple[str, ...]) -> np.ndarray:
     """The scene's privileged inputs at t0 (step 0 of the scoring scene), scaled to about unit range."""
     ego = scene.ego_state
-    line = to_ego(scene.centerline[:, :2], ego)
+    line = to_local(scene.centerline[:, :2], ego)
     out: list[float] = []
     for fact in facts:
         if fact in ROUTE_DISTANCES:
             out += list((route_points(scene, ROUTE_DISTANCES[fact]) / 20.0).ravel())
         elif fact == "lead":
             now = scene.box_step == 0
-            pos = to_ego(scene.box_pose[now, :2], ego)
+            pos = to_local(scene.box_pose[now, :2], ego)
             c, s = math.cos(ego[2]), math.sin(ego[2])
             vx = c * scene.box_velocity[now, 0] + s * scene.box_velocity[now, 1]
             for lo, hi in ((0.0, 2.0), (2.0, 5.0)):
@@ -87,7 +82,7 @@ def privileged(scene, facts: tuple[str, ...]) -> np.ndarray:
                 out += [0.0, NONE, 0.0, 0.0] if best is None else [1.0, best[0] / 20, best[1] / 2, (best[2] - ego[3]) / 10]
         elif fact == "light":
             dist = [p[0] for k in np.nonzero(scene.red_light_step == 0)[0]
-                    for p in [to_ego(scene.red_light_polygons.exterior(k).mean(0), ego)]
+                    for p in [to_local(scene.red_light_polygons.exterior(k).mean(0)[None], ego)[0]]
                     if 0 < p[0] < 60 and abs(_route_offset(line, p)) < 3]
             out += [0.0, NONE] if not dist else [1.0, min(dist) / 20]
         else:
@@ -208,8 +203,8 @@ def main() -> None:
             if f not in FACTS:
                 p.error(f"unknown fact {f!r}; choose from {sorted(FACTS)}")
     model_cfg = MojitoConfig.preset("tiny")
-    train = splits.eval_scenes(a.train_world, "train", model_cfg, progress=False)
-    test = splits.eval_scenes(a.test_world, "test", model_cfg, progress=False)
+    train = eval_scenes(Split(a.train_world, "train"), model_cfg, progress=False)
+    test = eval_scenes(Split(a.test_world, "test"), model_cfg, progress=False)
     hard = hard_subset(test, evaluate(ConstantVelocityAgent(), test, "cv"))
     print(f"{len(train)} training scenes; {len(test)} held-out scenes, {len(hard)} navtest-style (PDMS in %)\n")
     oracle(train, test, hard, variants, a.seeds, Schedule())

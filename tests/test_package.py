@@ -16,7 +16,7 @@ def test_cli_reports_a_user_error_in_one_line(tmp_path):
     run = tmp_path / "run"
     run.mkdir()
     (run / "report.md").write_text("an earlier run")
-    out = subprocess.run([sys.executable, "-m", "mojito.cli", "demo", "--out", str(run)],
+    out = subprocess.run([sys.executable, "-m", "mojito.cli.main", "demo", "--out", str(run)],
                          cwd=tmp_path, capture_output=True, text=True)
     assert out.returncode == 2
     assert out.stderr.startswith("mojito demo: error: ") and "--overwrite" in out.stderr

@@ -1,6 +1,6 @@
-"""Driving data: the NAVSIM/OpenScene reader, model features and their cache, and a synthetic world.
+"""Driving data: the NAVSIM/OpenScene reader, model features and their cache, datasets, BEV targets, splits.
 
-Names are imported on first use, so `mojito data synth` does not pay for torch (only the Dataset needs it).
+Names are imported on first use, so reading logs does not pay for torch (only the datasets need it).
 """
 
 from __future__ import annotations
@@ -10,12 +10,13 @@ import importlib
 _EXPORTS = {
     "FeatureCache": "cache", "StaleEntry": "cache",
     "BevConfig": "bev", "BEV_CHANNELS": "bev", "bev_target": "bev", "bev_targets": "bev",
-    "FeatureDataset": "dataset", "WithBev": "dataset", "collate": "dataset", "to_item": "dataset",
+    "FeatureDataset": "dataset", "StatusOnly": "dataset", "WithBev": "dataset", "collate": "dataset",
+    "to_item": "dataset",
     "FeatureConfig": "features", "build_features": "features", "camera_feature": "features",
-    "resize_bilinear": "features", "stitch_cameras": "features",
-    "EgoStatus": "navsim", "Scene": "navsim", "SceneFilter": "navsim", "SceneLoader": "navsim", "load_log": "navsim",
-    "SynthConfig": "synth", "synthesize": "synth",
-    "WorldConfig": "world", "make_world": "world",
+    "features_from_sensors": "features", "resize_bilinear": "features", "stitch_cameras": "features",
+    "EgoStatus": "openscene", "Scene": "openscene", "SceneFilter": "openscene", "SceneLoader": "openscene",
+    "load_log": "openscene",
+    "Split": "split", "feature_config": "split", "training_datasets": "split",
 }  # fmt: skip
 
 __all__ = sorted(_EXPORTS)

@@ -15,6 +15,10 @@ from typing import Callable, Iterable
 import numpy as np
 from tqdm import tqdm
 
+from mojito.geometry import to_local
+from mojito.scoring.kernels import points_in_polygon_set, polyline_project
+from mojito.scoring.scene import OBJECT_TYPES
+
 BEV_CHANNELS = ("drivable", "route", "vehicle", "vulnerable", "static", "red_light")
 BOX_CHANNELS = {  # channel -> the nuPlan object types drawn in it
     "vehicle": ("VEHICLE",),
@@ -58,9 +62,6 @@ class BevConfig:
 
 def bev_target(scene, cfg: BevConfig = BevConfig()) -> np.ndarray:
     """The (len(BEV_CHANNELS), H, W) uint8 raster of a `mojito.scoring.ScoringScene` at its first frame."""
-    from mojito import _core
-    from mojito.scoring.scene import OBJECT_TYPES
-
     x, y, yaw = (float(v) for v in scene.ego_state[:3])
     c, s = np.cos(yaw), np.sin(yaw)
     local = cfg.cell_centres()
@@ -70,18 +71,16 @@ def bev_target(scene, cfg: BevConfig = BevConfig()) -> np.ndarray:
 
     def fill(channel: str, polys, which: Iterable[int]) -> None:
         for p in which:
-            r0, r1 = polys.poly_ring_start[p], polys.poly_ring_start[p + 1]
-            v0, v1 = polys.ring_start[r0], polys.ring_start[r1]
-            ring = polys.xy[v0:v1]
+            ring = polys.exterior(int(p))
             if (ring.max(axis=0) < lo).any() or (ring.min(axis=0) > hi).any():
                 continue
-            inside = _core.points_in_polygon(world, np.ascontiguousarray(ring), polys.ring_start[r0:r1 + 1] - v0)
+            inside = points_in_polygon_set(world, polys, int(p))
             out[BEV_CHANNELS.index(channel), inside >= 0] = 1
 
     fill("drivable", scene.map_polygons, range(len(scene.map_polygons)))
     fill("red_light", scene.red_light_polygons, np.flatnonzero(scene.red_light_step == 0))
     if len(scene.centerline) >= 2:
-        _, dist = _core.polyline_project(np.ascontiguousarray(scene.centerline[:, :2]), world)
+        _, dist = polyline_project(scene.centerline[:, :2], world)
         out[BEV_CHANNELS.index("route"), dist <= cfg.route_halfwidth] = 1
     now = scene.box_step == 0
     pose, size = scene.box_pose[now], scene.box_size[now]
@@ -90,7 +89,7 @@ def bev_target(scene, cfg: BevConfig = BevConfig()) -> np.ndarray:
         sel = np.isin(kinds, [OBJECT_TYPES[k] for k in types])
         row = out[BEV_CHANNELS.index(channel)]
         row |= _boxes_mask(world, pose[sel], size[sel])
-        cells = cfg.cell_of((pose[sel, :2] - (x, y)) @ np.array([[c, -s], [s, c]]))  # centres, ego frame
+        cells = cfg.cell_of(to_local(pose[sel, :2], scene.ego_state[:3]))  # centres, ego frame
         row[cells[cells >= 0]] = 1  # objects smaller than a cell still mark the cell they stand in
     return out.reshape(len(BEV_CHANNELS), *cfg.grid)
 

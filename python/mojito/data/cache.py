@@ -24,7 +24,7 @@ import numpy as np
 from tqdm import tqdm
 
 from mojito.data.features import FeatureConfig, build_features
-from mojito.data.navsim import Scene
+from mojito.data.openscene import Scene
 
 
 class StaleEntry(ValueError):

@@ -9,7 +9,7 @@ import torch
 from torch.utils.data import Dataset
 
 from mojito.data.cache import FeatureCache
-from mojito.data.features import lidar_tokens, scene_seed
+from mojito.data.features import fps_knn_tokens, lidar_tokens, scene_seed
 
 BATCH_KEYS = ("image", "lidar_points", "lidar_centers", "lidar_mask", "status", "target", "bev")
 
@@ -20,15 +20,25 @@ class FeatureDataset(Dataset):
 
     With `resample_pillars`, every epoch (`set_epoch`) draws new pillar points from the cached cloud
     (needs a cache built with `keep_points=True`); otherwise the cache-time draw is used, as the reference.
+    With `regroup` = (groups, group size), the LiDAR tokens are Uni3D's FPS + KNN groups of the cached cloud
+    instead (computed once, up front: a few ms per scene in C++).
     """
 
-    def __init__(self, cache: FeatureCache, tokens: Sequence[str], resample_pillars: bool = False) -> None:
-        if resample_pillars and not (cache.cfg.lidar and cache.cfg.keep_points):
-            raise ValueError("resample_pillars needs a LiDAR feature cache built with keep_points=True")
+    def __init__(self, cache: FeatureCache, tokens: Sequence[str], resample_pillars: bool = False,
+                 regroup: tuple[int, int] | None = None) -> None:
+        needs_cloud = resample_pillars or regroup is not None
+        if needs_cloud and not (cache.cfg.lidar and cache.cfg.keep_points):
+            raise ValueError("resampling or regrouping LiDAR points needs a LiDAR feature cache built with "
+                             "keep_points=True")
         self.cache = cache
         self.tokens = list(tokens)
         self.resample = resample_pillars
         self.epoch = 0
+        self._groups: dict[str, dict[str, np.ndarray]] = {}
+        if regroup is not None:
+            for t in self.tokens:
+                cloud = cache.load(t)["lidar_cloud"]
+                self._groups[t] = fps_knn_tokens(cloud, *regroup, scene_seed(t, cache.cfg.seed) % (1 << 31))
 
     def set_epoch(self, epoch: int) -> None:
         """Selects the pillar draw of this epoch (epoch 0 is the cached one)."""
@@ -43,7 +53,26 @@ class FeatureDataset(Dataset):
         if self.resample and self.epoch > 0:
             cfg = self.cache.cfg
             arr.update(lidar_tokens(arr["lidar_cloud"], cfg, scene_seed(token, cfg.seed, self.epoch)))
+        arr.update(self._groups.get(token, {}))
         return to_item(arr)
+
+
+class StatusOnly(Dataset):
+    """A view of a feature dataset with only `status` and `target` (what the ego-status MLP reads), kept in
+    memory after the first read: the MLP would otherwise decode a whole cache entry (image, LiDAR) per sample."""
+
+    def __init__(self, base: Dataset):
+        self.base = base
+        self._items: dict[int, dict] = {}
+
+    def __len__(self) -> int:
+        return len(self.base)
+
+    def __getitem__(self, i: int) -> dict:
+        if i not in self._items:
+            item = self.base[i]
+            self._items[i] = {"token": item["token"], "status": item["status"], "target": item["target"]}
+        return self._items[i]
 
 
 class WithBev(Dataset):

@@ -1,9 +1,9 @@
 """Model inputs of one scene: the stitched camera image, PillarGroup LiDAR tokens, ego status and target.
 
-Camera (TransFuser / MOJITO, `reference_code.md` §3.1): CAM_L0[28:-28, 416:-416] | CAM_F0[28:-28, :] |
+Camera (TransFuser / MOJITO, `docs/model.md` §2.1): CAM_L0[28:-28, 416:-416] | CAM_F0[28:-28, :] |
 CAM_R0[28:-28, 416:-416] of the current frame, stitched left to right, resized bilinearly (OpenCV's
 INTER_LINEAR: half-pixel centres, no antialiasing, rounded back to uint8) and scaled to [0, 1]. Images that are
-not 1920 x 1080 get the same crop in proportion. LiDAR (§1): the current merged cloud's x, y, z through
+not 1920 x 1080 get the same crop in proportion. LiDAR (`docs/pillar_group.md` §1–§7): the current merged cloud's x, y, z through
 `mojito.pillar_group`, seeded from the scene token so that a cache is reproducible.
 """
 
@@ -15,7 +15,7 @@ from dataclasses import asdict, dataclass, replace
 
 import numpy as np
 
-from mojito.data.navsim import Scene
+from mojito.data.openscene import Scene
 
 FEATURE_FORMAT = 1  # bump when the meaning of a feature changes: every cache built before becomes stale
 
@@ -142,9 +142,18 @@ def crop_cloud(points: np.ndarray, cfg: FeatureConfig) -> np.ndarray:
 
 
 def lidar_tokens(cloud: np.ndarray, cfg: FeatureConfig, seed: int) -> dict[str, np.ndarray]:
+    """PillarGroup tokens of a cropped cloud, as the model's three LiDAR arrays."""
     from mojito.lidar import pillar_group
 
     tok = pillar_group(cloud, seed=seed, **cfg.pillar_kwargs())
+    return {"lidar_points": tok.points, "lidar_centers": tok.centers, "lidar_mask": tok.mask}
+
+
+def fps_knn_tokens(cloud: np.ndarray, num_groups: int, group_size: int, seed: int) -> dict[str, np.ndarray]:
+    """Uni3D's FPS + KNN grouping of a cropped cloud, as the model's three LiDAR arrays."""
+    from mojito.lidar import fps_knn_group
+
+    tok = fps_knn_group(cloud, num_groups=num_groups, group_size=group_size, seed=seed)
     return {"lidar_points": tok.points, "lidar_centers": tok.centers, "lidar_mask": tok.mask}
 
 
@@ -162,4 +171,19 @@ def build_features(scene: Scene, cfg: FeatureConfig) -> dict[str, np.ndarray | s
         out.update(lidar_tokens(cloud, cfg, scene_seed(scene.token, cfg.seed)))
         if cfg.keep_points:
             out["lidar_cloud"] = cloud
+    return out
+
+
+def features_from_sensors(images: dict[str, np.ndarray], points: np.ndarray, status: np.ndarray,
+                          cfg: FeatureConfig, seed: int) -> dict[str, np.ndarray]:
+    """A scene's model inputs from raw sensors (NAVSIM's AgentInput): the cam_l0 | cam_f0 | cam_r0 strip, LiDAR
+    tokens of the (M, 3+) cloud, the 8-d status; the same computation as `build_features` (no batch dim,
+    image as uint8 (3, H, W)). `seed` is the pillar-sampling seed (`scene_seed(token, cfg.seed)` in the cache)."""
+    out: dict[str, np.ndarray] = {
+        "image": camera_feature(images["cam_l0"], images["cam_f0"], images["cam_r0"], cfg.image_size),
+        "status": np.asarray(status, dtype=np.float32).reshape(8),
+    }
+    if cfg.lidar:
+        cloud = crop_cloud(np.asarray(points, dtype=np.float32), cfg)
+        out.update(lidar_tokens(cloud, cfg, seed))
     return out

@@ -8,7 +8,7 @@ from dataclasses import dataclass, field
 MODALITIES = (("camera", "lidar"), ("camera",))
 FREEZE_POLICIES = ("none", "reference", "backbones")
 
-# Trajectory normalisation ranges of the authors' planner (reference_code.md §4.1): x in [-1.2, 55.7] m,
+# Trajectory normalisation ranges of the authors' planner (docs/model.md §8.1): x in [-1.2, 55.7] m,
 # y in [-20, 26] m, heading in [-2, 1.9] rad are mapped linearly to [-1, 1].
 REFERENCE_TRAJ_RANGE = ((-1.2, 55.7), (-20.0, 26.0), (-2.0, 1.9))
 
@@ -46,7 +46,7 @@ class MojitoConfig:
     waypoint_pos_embed: bool = True
     # The status encoder: one Linear 8 -> width (the reference), or True for Linear -> SiLU -> Linear as DiT embeds
     # its time, so that products of speed, acceleration and command can reach the adaLN condition (on the
-    # synthetic world it did not help the tiny planner: RESULTS.md, issue 6).
+    # synthetic world it did not help the tiny planner: benchmarks/RESULTS.md).
     status_mlp: bool = False
     adaln_zero: bool = True  # zero-initialise adaLN modulation and the final layer as DiT (reference: default init)
     # LiDAR tokeniser (Uni3D mini-PointNet): hidden of the first conv, its output, the second conv / encoder dim
@@ -166,11 +166,10 @@ PRESETS: dict[str, MojitoConfig] = {
     "paper": MojitoConfig(),
     # Pinned for the data and training engineers: 64 x 256 images (4 x 16 patches), 64 pillars x 32 points x 3.
     # Trained from scratch, so nothing is frozen and the paper's regularisers are off; about 4.7 M parameters.
-    # 64 LiDAR tokens (as many as image tokens) make a CPU training step 1.8x cheaper than 128 did. Sensor
+    # 64 LiDAR tokens (as many as image tokens) make a CPU training step much cheaper than 128. Sensor
     # dropout 0.5: on a few hundred training scenes the tiny planner otherwise memorises scenes through the
-    # sensors and under-brakes where the ego's own deceleration says stop. 0.25 over none: 88.2 vs 85.7 PDMS on 82
-    # hard held-out scenes (six runs against one); 0.5 over 0.25: 82.5 vs 78.0 on 224 (two seeds each), and
-    # 81.4 vs 79.4 over every variant tried (six runs against seven; RESULTS.md, 2026-12-18).
+    # sensors and under-brakes where the ego's own deceleration says stop (the measurements behind 0.5 over
+    # 0.25 and none: benchmarks/RESULTS.md).
     "tiny": MojitoConfig(
         depth=4, width=128, heads=2, joint_heads=4, action_heads=4,
         image_size=(64, 256), num_pillars=64, points_per_pillar=32, point_features=3,

@@ -1,6 +1,6 @@
 """Diffusion for the planner: the linear VP-SDE and DPM-Solver++ (multistep, data prediction).
 
-Facts from Diffusion-Planner / DPM-Solver as the authors use them (reference_code.md §6): beta(t) linear
+Facts from Diffusion-Planner / DPM-Solver as the authors use them (docs/model.md §8): beta(t) linear
 0.1 -> 20 on t in [0, 1], x_t = alpha(t) x0 + sigma(t) eps, time grid uniform in half-log-SNR lambda,
 multistep order 2 with `lower_order_final` (so with fewer than 10 steps the last step is first order) and a
 final "denoise to zero" evaluation: `steps + 1` network evaluations.

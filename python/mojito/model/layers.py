@@ -4,7 +4,7 @@ block, Modal Joint Attention and the DiT final layer.
 Module and parameter names follow the official checkpoints where a pretrained counterpart exists (DINOv3
 `blocks.i.*`, Uni3D `point_encoder.*`), so the loaders in `weights.py` are plain name maps.
 References (read for facts, not copied): facebookresearch/dinov3, baaivision/Uni3D, timm `eva.py`,
-facebookresearch/DiT `models.py`, and the authors' `Trimodal_SA.py` (see ../shared/specs/reference_code.md).
+facebookresearch/DiT `models.py`, and the authors' `Trimodal_SA.py` (see docs/model.md).
 """
 
 from __future__ import annotations
@@ -193,8 +193,8 @@ class MiniPointNet(nn.Module):
     over (V*N, C) normalises with the same per-channel statistics as over (V, C, N). The concatenated global
     feature is constant along a pillar, so its half of the second layer runs once per pillar instead of once
     per point. Max-pooling with `max` (as Uni3D), whose backward scatters to the arg-max, not `amax`, whose
-    backward compares every point with the maximum. Together 1.7x faster on a CPU than the channel-major
-    convolutions (forward + backward, RESULTS.md), for the same function.
+    backward compares every point with the maximum. Together faster on a CPU than the channel-major
+    convolutions (forward + backward; benchmarks/RESULTS.md), for the same function.
     """
 
     def __init__(self, in_dim: int, hidden: int, mid: int, out: int) -> None:

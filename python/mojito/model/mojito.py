@@ -1,7 +1,7 @@
 """The MOJITO planner: image, LiDAR and action streams fused by Modal Joint Attention in every layer, with
 an anchor-free diffusion head (VP-SDE, x0 prediction, DPM-Solver++).
 
-Per layer l, as the authors' code runs it (reference_code.md §0, §5):
+Per layer l, as the authors' code runs it (docs/model.md §3, §7):
   image  <- DINOv3 block l            (RoPE on the patch grid)
   lidar  <- LN_l(EVA02 block l)       (padded pillars masked as keys)
   action <- adaLN-gated self-attention + gated MLP, conditioned on time + status
@@ -391,13 +391,15 @@ class Mojito(nn.Module):
 
     @torch.no_grad()
     def plan(self, batch: dict[str, Tensor], num_samples: int = 1, steps: int = 2,
-             generator: torch.Generator | None = None) -> Tensor:
+             generator: torch.Generator | None = None, *, cache_sensors: bool = True) -> Tensor:
         """Sample trajectories: (B, num_samples, 8, 3) in metres/radians, ego rear-axle frame.
 
         DPM-Solver++ with `steps` steps (steps + 1 network evaluations) from x_T = clamp(N(0, I), -1, 1),
         drawn from `generator` when given (then the result is reproducible). The network runs in eval mode
         (the module's mode is restored afterwards). The sensor context is computed once per scene and shared
-        by its samples and all solver steps (see the module docstring for what that covers).
+        by its samples and all solver steps (see the module docstring for what that covers); in cross mode the
+        sensor queries' outputs are cached too, unless `cache_sensors` is False (the same plan, through the
+        uncached joint pass that `record_attention` observes).
         """
         if not isinstance(num_samples, int) or num_samples < 1:
             raise ValueError(f"num_samples must be a positive int, got {num_samples!r}")
@@ -408,7 +410,7 @@ class Mojito(nn.Module):
         self.eval()
         try:
             ctx = self.encode(batch)
-            if self.config.joint_attention == "cross":
+            if cache_sensors and self.config.joint_attention == "cross":
                 ctx = self.cache_sensors(ctx)
             B, dev = ctx.status.shape[0], ctx.status.device
             ctx = ctx.repeat(num_samples) if num_samples > 1 else ctx

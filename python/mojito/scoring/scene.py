@@ -4,7 +4,7 @@ A scene comes either from an official NAVSIM metric cache (`mojito.scoring.load_
 directly (synthetic worlds, tests). It is saved in a neutral format, one `.npz` of arrays plus a JSON header
 inside it (`save_scene` / `load_scene`): no pickle, nothing executable.
 
-Conventions (those of NAVSIM / nuPlan, `navsim_scoring.md` §0):
+Conventions (those of NAVSIM / nuPlan, `docs/navsim_scoring.md` §0):
 - Units: metres, radians, seconds (times in integer microseconds), m/s, m/s².
 - Frame: everything is in the GLOBAL (map) frame unless a field says otherwise; headings in radians,
   counter-clockwise from +x.

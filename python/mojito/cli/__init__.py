@@ -1,0 +1,1 @@
+"""The `mojito` command line (`mojito.cli.main`), one module per command."""

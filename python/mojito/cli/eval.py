@@ -1,0 +1,65 @@
+"""`mojito eval`: plan every scene of a split with an agent, score the plans with the PDM scorer, tabulate.
+
+An agent is a trained checkpoint (MOJITO or the ego-status MLP) or the constant-velocity baseline. Output: one
+CSV row per scene and the paper-style tables (NAVSIM v1.1 PDMS and v2 EPDMS).
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+from pathlib import Path
+
+from mojito.agents import DISPLAY_NAMES, ConstantVelocityAgent, Planner, agent_kind, load_checkpoint_model
+from mojito.data.split import Split
+from mojito.eval.evaluate import evaluate, write_csv
+from mojito.eval.scenes import eval_scenes
+from mojito.report.tables import agent_table
+
+
+def load_planner(agent: str, checkpoint: str | None, device: str = "cpu") -> tuple[Planner, str]:
+    """(planner, display name) for `--agent` / `--checkpoint`."""
+    if agent == "constant_velocity":
+        return ConstantVelocityAgent(), "Constant velocity"
+    if not checkpoint:
+        raise ValueError(f"--agent {agent} needs --checkpoint (a `mojito train` checkpoint)")
+    model = load_checkpoint_model(checkpoint, map_location=device).to(device)
+    return model, DISPLAY_NAMES[agent_kind(model)]
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--data", required=True, help="data root: a synthetic world or an OpenScene/NAVSIM root")
+    parser.add_argument("--split", default="test", help="split (log folder) to evaluate")
+    parser.add_argument("--metric-cache", help="NAVSIM metric-cache folder (real NAVSIM); default: the "
+                        "scoring scenes stored with the synthetic world")
+    parser.add_argument("--agent", default="checkpoint", choices=["checkpoint", "constant_velocity", "ego_mlp"],
+                        help="what plans: a checkpoint (MOJITO or ego MLP) or the constant-velocity baseline")
+    parser.add_argument("--checkpoint", help="a `mojito train` checkpoint.pt")
+    parser.add_argument("--out", default="runs/eval", help="folder for scenes.csv and table.md")
+    parser.add_argument("--num-samples", type=int, default=1, help="diffusion samples per scene (first is scored)")
+    parser.add_argument("--steps", type=int, default=2, help="DPM-Solver++ steps")
+    parser.add_argument("--batch-size", type=int, default=16)
+    parser.add_argument("--limit", type=int, default=0, help="evaluate only the first N scenes (0 = all)")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--device", default="cpu")
+
+
+def run(args: argparse.Namespace) -> int:
+    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s: %(message)s")
+    planner, name = load_planner(args.agent, args.checkpoint, args.device)
+    split = Split(args.data, args.split, metric_cache=args.metric_cache)
+    scenes = eval_scenes(split, getattr(planner, "config", None), limit=args.limit)
+    if not scenes:
+        raise ValueError(f"no scenes to evaluate in split {args.split!r} of {args.data}")
+    result = evaluate(planner, scenes, name, batch_size=args.batch_size, num_samples=args.num_samples,
+                      steps=args.steps, seed=args.seed, device=args.device)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    write_csv(result, out / "scenes.csv")
+    text = f"## NAVSIM v1.1 (PDMS)\n\n{agent_table([result], 'v1')}\n\n## NAVSIM v2 (EPDMS)\n\n{agent_table([result], 'v2')}\n"
+    (out / "table.md").write_text(text)
+    print(agent_table([result], "v1", markdown=False))
+    print()
+    print(agent_table([result], "v2", markdown=False))
+    print(f"\n{len(result.rows)} scenes; per-scene CSV: {out / 'scenes.csv'}")
+    return 0

@@ -1,0 +1,51 @@
+"""`mojito score`: PDM scores of submitted trajectories over a NAVSIM metric-cache folder (or scene files).
+
+Inputs:
+- scenes: a NAVSIM metric-cache folder (`<log>/unknown/<token>/metric_cache.pkl`, optional `metadata/*.csv`),
+  a folder of our scene files (`*.npz` from `save_scene`), or single files of either kind;
+- trajectories: `.npz` with one (T, 3) array per token (key = token), or NAVSIM's submission pickle.
+
+Output: a per-scene CSV with every sub-metric (failed scenes as rows with `valid` = False and the reason) and
+the aggregate table (mean over valid scenes).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from mojito.scoring.folder import aggregate, score_folder, write_csv
+from mojito.scoring.submission import load_trajectories
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("scenes", type=Path, help="metric-cache folder, scene-file folder, or one cache / scene file")
+    p.add_argument("trajectories", type=Path, help="trajectories: .npz (token -> (T, 3)) or a NAVSIM submission .pkl")
+    p.add_argument("--version", choices=("v1", "v2"), default=None, help="scoring version (default: from each cache)")
+    p.add_argument("--out", type=Path, default=Path("pdm_scores.csv"), help="per-scene CSV to write")
+    p.add_argument("--interval", type=float, default=0.5,
+                   help="seconds between trajectory poses (default 0.5; a submission's own sampling wins)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
+def run(args: argparse.Namespace) -> int:
+    try:
+        intervals: dict[str, float] = {}
+        trajectories = load_trajectories(args.trajectories, intervals)
+        rows = score_folder(args.scenes, trajectories, version=args.version, interval=args.interval,
+                            progress=not args.no_progress, intervals=intervals)  # fmt: skip
+    except ValueError as err:
+        print(f"mojito score: {err}", file=sys.stderr)
+        return 2
+    cols = write_csv(rows, args.out)
+    agg = aggregate(rows, cols)
+    valid = sum(r.valid for r in rows)
+    print(f"scored {valid} of {len(rows)} scenes -> {args.out}")
+    for r in rows:
+        if not r.valid:
+            print(f"  FAILED {r.token}: {r.reason}", file=sys.stderr)
+    width = max(len(c) for c in cols)
+    for c in cols:
+        print(f"  {c:<{width}}  {agg[c]:.4f}")
+    return 0 if valid == len(rows) else 1

@@ -1,0 +1,135 @@
+"""Scoring a folder of scenes: every scene of a NAVSIM metric-cache folder (or of our scene files) against the
+trajectories handed in, one row per scene with every sub-metric, failures as rows with their reason.
+
+v2 applies NAVSIM's one-stage EC protocol: a scene gets `two_frame_extended_comfort` and the /16 score when
+the same log holds an original frame 0.5 s earlier (|Δt| ≤ 0.55 s) that was scored too; otherwise EC is NaN
+and the score is the /14 form.
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from mojito.scoring.api import V1_COLUMNS, V2_COLUMNS, pdm_score
+from mojito.scoring.metric_cache import iter_metric_cache_folder, load_metric_cache
+from mojito.scoring.scene import ScoringScene, load_scene
+
+
+def scene_files(root: Path) -> list[tuple[str, Path]]:
+    """(token, file) of every scene under root (cache folder, scene folder, or one file)."""
+    if root.is_file():
+        return [(root.parent.name if root.suffix == ".pkl" else root.stem, root)]
+    if not root.is_dir():
+        raise ValueError(f"{root}: no such scene file or folder")
+    npz = sorted(root.glob("*.npz"))
+    if npz:
+        return [(p.stem, p) for p in npz]
+    return list(iter_metric_cache_folder(root))
+
+
+def _load(path: Path) -> ScoringScene:
+    return load_scene(path) if path.suffix == ".npz" else load_metric_cache(path)
+
+
+@dataclass
+class Row:
+    token: str
+    log_name: str = ""
+    timepoint_us: int = 0
+    valid: bool = False
+    reason: str = ""
+    metrics: dict = field(default_factory=dict)
+    states: np.ndarray | None = None
+    original: bool = True
+    version: str = ""
+
+
+def score_folder(scenes_root: Path, trajectories: dict[str, np.ndarray], *, version: str | None, interval: float,
+                 progress: bool = True, intervals: dict[str, float] | None = None) -> list[Row]:  # fmt: skip
+    """Scores every scene; failures become invalid rows with the reason. v2 rows get one-stage EC.
+    `intervals` overrides `interval` per token (a submission's own trajectory sampling)."""
+    intervals = intervals or {}
+    files = scene_files(scenes_root)
+    rows: list[Row] = []
+    try:
+        from tqdm import tqdm
+
+        it = tqdm(files, desc="scoring", unit="scene", disable=not progress)
+    except ImportError:  # tqdm is a dependency, but scoring should not need it
+        it = files
+    for token, path in it:
+        row = Row(token)
+        rows.append(row)
+        if token not in trajectories:
+            row.reason = "no trajectory for this token"
+            continue
+        try:
+            scene = _load(path)
+            row.log_name, row.timepoint_us, row.original = scene.log_name, scene.timepoint_us, scene.scene_type == 0
+            row.version = version or scene.version
+            res = pdm_score(scene, trajectories[token], version=version, interval=intervals.get(token, interval),
+                            details=True)  # fmt: skip
+            row.states = res.pop("debug")["simulated_states"]
+            row.metrics, row.valid = res, True
+            scene.__dict__.pop("_prepared", None)  # free the C++ scene
+        except Exception as err:  # noqa: BLE001 - every failure is reported per scene, never dropped
+            row.reason = f"{type(err).__name__}: {err}"
+    _one_stage_extended_comfort(rows)
+    missing = set(trajectories) - {t for t, _ in files}
+    for token in sorted(missing):
+        rows.append(Row(token, reason="trajectory given but no scene with this token"))
+    return rows
+
+
+def _one_stage_extended_comfort(rows: list[Row]) -> None:
+    """NAVSIM's run_pdm_score_one_stage: pair each v2 original frame with the frame of the same log
+    0 < Δt <= 0.55 s earlier; EC is written to the later frame; the score becomes the /16 form."""
+    from mojito import _core
+
+    by_log: dict[str, list[Row]] = {}
+    for r in rows:
+        if r.valid and r.version == "v2":
+            r.metrics["two_frame_extended_comfort"] = math.nan
+            if r.original:
+                by_log.setdefault(r.log_name, []).append(r)
+    for group in by_log.values():
+        group.sort(key=lambda r: r.timepoint_us)
+        for prev, now in zip(group, group[1:]):
+            dt = (now.timepoint_us - prev.timepoint_us) * 1e-6
+            if not (0.0 < dt <= 0.55):
+                continue
+            ec = _core.extended_comfort(now.states, prev.states, dt)
+            m = now.metrics
+            m["two_frame_extended_comfort"] = ec
+            m["score"] = m["multiplicative_metrics_prod"] * (
+                5 * m["ego_progress"] + 5 * m["time_to_collision_within_bound"] + 2 * m["lane_keeping"]
+                + 2 * m["history_comfort"] + 2 * ec
+            ) / 16.0  # fmt: skip
+
+
+def write_csv(rows: list[Row], path: Path) -> list[str]:
+    versions = {r.version for r in rows if r.valid}
+    cols = list(V2_COLUMNS if "v2" in versions else V1_COLUMNS)
+    if "v2" in versions:
+        cols.insert(cols.index("score"), "two_frame_extended_comfort")
+    header = ["token", "log_name", "valid", "reason", *cols]
+    with open(path, "w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(header)
+        for r in rows:
+            w.writerow([r.token, r.log_name, r.valid, r.reason, *[r.metrics.get(c, "") for c in cols]])
+    return cols
+
+
+def aggregate(rows: list[Row], cols: list[str]) -> dict[str, float]:
+    valid = [r for r in rows if r.valid]
+    out = {}
+    for c in cols:
+        vals = np.array([r.metrics.get(c, math.nan) for r in valid], dtype=float)
+        out[c] = float(np.nanmean(vals)) if len(vals) and not np.all(np.isnan(vals)) else math.nan
+    return out
