@@ -21,7 +21,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # tests/ (support.
 
 from mojito.data import BEV_CHANNELS, BevConfig, WithBev, bev_target, bev_targets  # noqa: E402
 from mojito.model import Mojito, MojitoConfig, example_batch  # noqa: E402
-from mojito.model.mojito import mirror_scenes  # noqa: E402
+from mojito.model.batch import mirror_scenes  # noqa: E402
 from mojito.scoring import load_metric_cache  # noqa: E402
 from mojito.scoring.scene import OBJECT_TYPES  # noqa: E402
 

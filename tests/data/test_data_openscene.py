@@ -289,3 +289,34 @@ def test_show_draws_a_scene(world, tmp_path):
     out = tmp_path / "scene.png"
     assert main(["data", "show", "--data", str(world), "--out", str(out)]) == 0
     assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and out.stat().st_size > 20_000
+
+
+def test_every_damaged_cache_entry_is_stale_and_rebuilt(scenes, tmp_path):
+    """Bit flips anywhere (the zip directory included: it can claim encryption or another codec) and meta
+    records of the wrong JSON kind make StaleEntry, never another exception, and `build` rebuilds them."""
+    import json
+    import random
+
+    cfg = FeatureConfig.preset("tiny")
+    cache = FeatureCache(tmp_path, cfg)
+    cache.build(scenes, progress=False)
+    token = scenes.tokens[0]
+    path = cache.path(token)
+    good = path.read_bytes()
+    rng = random.Random(0)
+    tail = len(good) - 400  # the zip's central directory and end record sit in the last few hundred bytes
+    for k in range(300):
+        data = bytearray(good)
+        data[rng.randrange(tail, len(good)) if k % 2 else rng.randrange(len(good))] ^= 1 << rng.randrange(8)
+        path.write_bytes(bytes(data))
+        try:
+            cache.load(token)
+        except StaleEntry:
+            pass
+    for meta in (["a list"], None, "text", 3):
+        arrays = {k: v for k, v in np.load(tmp_path / cfg.key() / f"{scenes.tokens[1]}.npz").items() if k != "meta"}
+        np.savez(path, meta=np.frombuffer(json.dumps(meta).encode(), np.uint8), **arrays)
+        with pytest.raises(StaleEntry, match="meta"):
+            cache.load(token)
+    assert cache.build(scenes, progress=False) == {"built": 1, "reused": 3}
+    np.testing.assert_array_equal(cache.load(token)["image"], build_features(scenes[token], cfg)["image"])

@@ -8,7 +8,7 @@ import pytest
 import torch
 
 from mojito.model import Mojito, MojitoConfig, example_batch
-from mojito.model.mojito import mirror_scenes
+from mojito.model.batch import mirror_scenes
 from mojito.model.diffusion import VPSDE, dpm_solver_pp
 
 # a very small config for properties that do not need `tiny`'s size

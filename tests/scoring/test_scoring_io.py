@@ -250,3 +250,16 @@ def test_plain_columns_equal_detailed(vectors: Path, cases: dict) -> None:
             for traj in (poses, poses + [0.5, -0.3, 0.02]):
                 full = pdm_score(scene, traj, details=True)
                 assert pdm_score(scene, traj) == {k: v for k, v in full.items() if k != "debug"}
+
+
+@pytest.mark.parametrize("header, match", [([1, 2], "not a mojito scene"), (None, "not a mojito scene"),
+                                           ({"format": "mojito.ScoringScene", "format_version": "1"}, "integer"),
+                                           ({"format": "mojito.ScoringScene", "format_version": 99}, "newer")])
+def test_load_scene_rejects_headers_of_the_wrong_kind(tmp_path: Path, header, match: str) -> None:
+    f = tmp_path / "x.npz"
+    np.savez(f, **{"header.json": np.frombuffer(json.dumps(header).encode(), np.uint8)})
+    with pytest.raises(ValueError, match=match):
+        load_scene(f)
+    np.savez(f, **{"header.json": np.frombuffer(b"\xff{not json", np.uint8)})
+    with pytest.raises(ValueError, match="not JSON"):
+        load_scene(f)

@@ -52,7 +52,7 @@ def console_main() -> int:
     overwritten) reported as one line on stderr and exit status 2 instead of a traceback."""
     try:
         return main()
-    except (ValueError, TypeError, FileNotFoundError) as e:
+    except (ValueError, TypeError, OSError) as e:  # OSError: a missing file, a folder where a file goes, ...
         command = sys.argv[1] if len(sys.argv) > 1 else ""
         print(f"mojito {command}: error: {e}", file=sys.stderr)
         return 2

@@ -30,6 +30,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    if args.out.is_dir():
+        raise ValueError(f"--out {args.out} is a folder; give the path of the CSV file to write")
     try:
         intervals: dict[str, float] = {}
         trajectories = load_trajectories(args.trajectories, intervals)

@@ -15,6 +15,7 @@ import hashlib
 import json
 import os
 import zipfile
+import zlib
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import asdict
 from pathlib import Path
@@ -86,12 +87,15 @@ class FeatureCache:
                 arrays = {k: npz[k] for k in npz.files}
         except FileNotFoundError as err:
             raise StaleEntry(f"{path}: not cached") from err
-        except (zipfile.BadZipFile, ValueError, OSError, EOFError, KeyError) as err:
-            raise StaleEntry(f"{path}: unreadable cache entry ({err})") from err
+        except (zipfile.BadZipFile, zlib.error, ValueError, OSError, EOFError, KeyError, RuntimeError,
+                NotImplementedError) as err:  # a damaged zip directory can claim encryption or another codec
+            raise StaleEntry(f"{path}: unreadable cache entry ({type(err).__name__}: {err})") from err
         try:
             meta = json.loads(arrays.pop("meta").tobytes().decode())
         except (KeyError, ValueError) as err:
             raise StaleEntry(f"{path}: cache entry without a valid meta record") from err
+        if not isinstance(meta, dict):
+            raise StaleEntry(f"{path}: the meta record is a {type(meta).__name__}, not a mapping")
         if meta.get("key") != self.cfg.key() or meta.get("token") != token:
             raise StaleEntry(f"{path}: built for configuration {meta.get('key')} / token {meta.get('token')}")
         if meta.get("digest") != _digest(arrays):

@@ -22,6 +22,7 @@ from __future__ import annotations
 import io
 import json
 import zipfile
+import zlib
 from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Sequence
@@ -325,15 +326,22 @@ def load_scene(path: str | Path | io.IOBase) -> ScoringScene:
     try:
         with np.load(path, allow_pickle=False) as npz:
             data = {k: npz[k] for k in npz.files}
-    except (zipfile.BadZipFile, ValueError, EOFError, OSError) as err:
-        raise ValueError(f"{path}: not a readable scene file ({err})") from err
+    except (zipfile.BadZipFile, zlib.error, ValueError, EOFError, OSError, KeyError, RuntimeError,
+            NotImplementedError) as err:
+        raise ValueError(f"{path}: not a readable scene file ({type(err).__name__}: {err})") from err
     if "header.json" not in data:
         raise ValueError(f"{path}: not a mojito scene file (no header)")
-    header = json.loads(data.pop("header.json").tobytes().decode())
-    if header.get("format") != "mojito.ScoringScene":
+    try:
+        header = json.loads(data.pop("header.json").tobytes().decode())
+    except ValueError as err:  # JSONDecodeError and UnicodeDecodeError are ValueErrors
+        raise ValueError(f"{path}: the scene header is not JSON ({err})") from err
+    if not isinstance(header, dict) or header.get("format") != "mojito.ScoringScene":
         raise ValueError(f"{path}: not a mojito scene file")
-    if header.get("format_version", 0) > FORMAT_VERSION:
-        raise ValueError(f"{path}: scene format {header['format_version']} is newer than this reader")
+    version = header.get("format_version", 0)
+    if type(version) is not int:
+        raise ValueError(f"{path}: format_version must be an integer, got {version!r}")
+    if version > FORMAT_VERSION:
+        raise ValueError(f"{path}: scene format {version} is newer than this reader")
     kwargs = {k: header[k] for k in (*_SCALAR_FIELDS, *_STRING_LIST_FIELDS) if k in header}
     for name in _POLYGON_FIELDS:
         parts = [data.pop(f"{name}.{p}", None) for p in ("xy", "ring_start", "poly_ring_start")]
@@ -343,8 +351,8 @@ def load_scene(path: str | Path | io.IOBase) -> ScoringScene:
     kwargs.update({k: v for k, v in data.items() if k in known})
     try:
         return ScoringScene(**kwargs)
-    except TypeError as err:
-        raise ValueError(f"{path}: incomplete scene file ({err})") from err
+    except (TypeError, AttributeError, IndexError, OverflowError) as err:  # fields of the wrong kind
+        raise ValueError(f"{path}: malformed scene file ({type(err).__name__}: {err})") from err
 
 
 def scene_to_bytes(scene: ScoringScene) -> bytes:

@@ -6,6 +6,8 @@ from __future__ import annotations
 
 import io
 import pickle
+import zipfile
+import zlib
 from pathlib import Path
 from typing import Any
 
@@ -57,8 +59,11 @@ def load_trajectories(path: Path, intervals: dict[str, float] | None = None) -> 
     """token -> (T, 3) poses from an .npz or a NAVSIM submission pickle; a submission's own pose
     intervals (TrajectorySampling.interval_length) are stored into `intervals` when given."""
     if path.suffix == ".npz":
-        with np.load(path, allow_pickle=False) as z:
-            return {k: _poses_of(z[k], k) for k in z.files}
+        try:
+            with np.load(path, allow_pickle=False) as z:
+                return {k: _poses_of(z[k], k) for k in z.files}
+        except (zipfile.BadZipFile, zlib.error, EOFError, OSError, KeyError, RuntimeError, NotImplementedError) as err:
+            raise ValueError(f"{path}: not a readable trajectory .npz ({type(err).__name__}: {err})") from err
     raw = path.read_bytes()
     try:
         data = _SubmissionUnpickler(io.BytesIO(raw)).load()

@@ -75,6 +75,8 @@ def train(cfg: TrainConfig, train_set: Dataset, val_set: Dataset | None = None, 
     if cfg.resume:
         start_step = load_for_resume(ckpt_path, cfg, model, optimizer, scheduler, env, ema)
     elif env.is_main:
+        if out.exists() and not out.is_dir():
+            raise ValueError(f"--out {out} is a file, not a run folder")
         if ckpt_path.exists():
             raise ValueError(f"{out} already holds a run ({CHECKPOINT}); pass --resume or choose another --out")
         out.mkdir(parents=True, exist_ok=True)
