@@ -1,223 +1,57 @@
-"""The NAVSIM adapter against a minimal stand-in of NAVSIM's agent interface (NAVSIM is not installed here).
-
-The stand-in mirrors `navsim/agents/abstract_agent.py`, `navsim/common/dataclasses.py` (the fields the agent
-reads), `abstract_feature_target_builder.py` and nuPlan's `TrajectorySampling` (docs/navsim_scoring.md §10),
-including NAVSIM's default `compute_trajectory` template method.
-"""
+"""The NAVSIM adapter against stand-ins of NAVSIM v1.1 and v2 (`tests/navsim_standin.py`; NAVSIM itself is not
+installable here), and against the real NAVSIM when it is importable."""
 
 from __future__ import annotations
 
-import abc
 import importlib
 import sys
-import types
-from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 import pytest
 import torch
 
-pytest.importorskip("mojito.model")
-TESTS = Path(__file__).resolve().parents[1]  # tests/ (support.py)
+TESTS = Path(__file__).resolve().parents[1]  # tests/ (support.py, navsim_standin.py)
 sys.path.insert(0, str(TESTS))
 
-
-# --- the stand-in --------------------------------------------------------------------------------------------
-
-@dataclass
-class TrajectorySampling:
-    num_poses: int | None = None
-    time_horizon: float | None = None
-    interval_length: float | None = None
-
-    def __post_init__(self):
-        if self.num_poses is None:
-            self.num_poses = int(self.time_horizon / self.interval_length)
-
-
-@dataclass
-class Trajectory:
-    poses: np.ndarray
-    trajectory_sampling: TrajectorySampling = field(default_factory=lambda: TrajectorySampling(8, 4, 0.5))
-
-    def __post_init__(self):
-        assert self.poses.ndim == 2 and self.poses.shape == (self.trajectory_sampling.num_poses, 3)
-
-
-@dataclass
-class EgoStatus:
-    ego_pose: np.ndarray
-    ego_velocity: np.ndarray
-    ego_acceleration: np.ndarray
-    driving_command: np.ndarray
-
-
-@dataclass
-class Camera:
-    image: np.ndarray | None = None
-    sensor2lidar_rotation: np.ndarray | None = None
-    sensor2lidar_translation: np.ndarray | None = None
-    intrinsics: np.ndarray | None = None
-    distortion: np.ndarray | None = None
-
-
-@dataclass
-class Cameras:
-    cam_f0: Camera
-    cam_l0: Camera
-    cam_l1: Camera
-    cam_l2: Camera
-    cam_r0: Camera
-    cam_r1: Camera
-    cam_r2: Camera
-    cam_b0: Camera
-
-
-@dataclass
-class Lidar:
-    lidar_pc: np.ndarray | None = None
-
-
-@dataclass
-class AgentInput:
-    ego_statuses: list
-    cameras: list
-    lidars: list
-
-
-@dataclass
-class SensorConfig:
-    cam_f0: bool | list
-    cam_l0: bool | list
-    cam_l1: bool | list
-    cam_l2: bool | list
-    cam_r0: bool | list
-    cam_r1: bool | list
-    cam_r2: bool | list
-    cam_b0: bool | list
-    lidar_pc: bool | list
-
-
-class Scene:
-    def __init__(self, future: np.ndarray):
-        self._future = future
-
-    def get_future_trajectory(self, num_trajectory_frames: int = 8) -> Trajectory:
-        return Trajectory(self._future[:num_trajectory_frames])
-
-
-class AbstractFeatureBuilder(abc.ABC):
-    @abc.abstractmethod
-    def get_unique_name(self) -> str: ...
-
-    @abc.abstractmethod
-    def compute_features(self, agent_input): ...
-
-
-class AbstractTargetBuilder(abc.ABC):
-    @abc.abstractmethod
-    def get_unique_name(self) -> str: ...
-
-    @abc.abstractmethod
-    def compute_targets(self, scene): ...
-
-
-class AbstractAgent(torch.nn.Module, abc.ABC):
-    def __init__(self, trajectory_sampling: TrajectorySampling, requires_scene: bool = False):
-        super().__init__()
-        self.requires_scene = requires_scene
-        self._trajectory_sampling = trajectory_sampling
-
-    @abc.abstractmethod
-    def name(self) -> str: ...
-
-    @abc.abstractmethod
-    def get_sensor_config(self) -> SensorConfig: ...
-
-    @abc.abstractmethod
-    def initialize(self) -> None: ...
-
-    def forward(self, features):
-        raise NotImplementedError
-
-    def get_feature_builders(self):
-        raise NotImplementedError
-
-    def get_target_builders(self):
-        raise NotImplementedError
-
-    def compute_trajectory(self, agent_input) -> Trajectory:
-        self.eval()
-        features = {}
-        for builder in self.get_feature_builders():
-            features.update(builder.compute_features(agent_input))
-        features = {k: v.unsqueeze(0) for k, v in features.items()}
-        with torch.no_grad():
-            poses = self.forward(features)["trajectory"].squeeze(0).numpy()
-        return Trajectory(poses, self._trajectory_sampling)
-
-    def compute_loss(self, features, targets, predictions):
-        raise NotImplementedError
-
-    def get_optimizers(self):
-        raise NotImplementedError
-
-    def get_training_callbacks(self):
-        return []
-
-
-def _module(name: str, **attrs) -> types.ModuleType:
-    m = types.ModuleType(name)
-    m.__dict__.update(attrs)
-    return m
-
-
-@pytest.fixture
-def navsim_agent(monkeypatch):
-    """mojito.agents.navsim imported against the stand-in (then forgotten, so other tests see no NAVSIM)."""
-    mods = {
-        "navsim": _module("navsim"), "navsim.agents": _module("navsim.agents"),
-        "navsim.agents.abstract_agent": _module("navsim.agents.abstract_agent", AbstractAgent=AbstractAgent),
-        "navsim.common": _module("navsim.common"),
-        "navsim.common.dataclasses": _module("navsim.common.dataclasses", AgentInput=AgentInput, Scene=Scene,
-                                             SensorConfig=SensorConfig, Trajectory=Trajectory),
-        "navsim.planning": _module("navsim.planning"), "navsim.planning.training": _module("navsim.planning.training"),
-        "navsim.planning.training.abstract_feature_target_builder": _module(
-            "navsim.planning.training.abstract_feature_target_builder",
-            AbstractFeatureBuilder=AbstractFeatureBuilder, AbstractTargetBuilder=AbstractTargetBuilder),
-        "nuplan": _module("nuplan"), "nuplan.planning": _module("nuplan.planning"),
-        "nuplan.planning.simulation": _module("nuplan.planning.simulation"),
-        "nuplan.planning.simulation.trajectory": _module("nuplan.planning.simulation.trajectory"),
-        "nuplan.planning.simulation.trajectory.trajectory_sampling": _module(
-            "nuplan.planning.simulation.trajectory.trajectory_sampling", TrajectorySampling=TrajectorySampling),
-    }
-    for name, mod in mods.items():
-        monkeypatch.setitem(sys.modules, name, mod)
-    monkeypatch.delitem(sys.modules, "mojito.agents.navsim", raising=False)
-    module = importlib.import_module("mojito.agents.navsim")
-    yield module
-    sys.modules.pop("mojito.agents.navsim", None)
-
-
-def _agent_input(seed: int = 0) -> AgentInput:
-    rng = np.random.default_rng(seed)
-    cam = lambda: Camera(image=rng.integers(0, 255, (1080, 1920, 3), dtype=np.uint8))  # noqa: E731
-    cams = Cameras(*(cam() for _ in range(8)))
-    xyz = np.concatenate([rng.uniform([0, -16, -2], [32, 16, 3], (3000, 3)), np.zeros((3000, 3))], axis=1)
-    status = EgoStatus(np.zeros(3), np.array([6.0, 0.1]), np.array([0.3, 0.0]), np.array([0, 1, 0, 0]))
-    return AgentInput(ego_statuses=[status] * 4, cameras=[cams] * 4, lidars=[Lidar(xyz.T.astype(np.float32))] * 4)
-
+import navsim_standin as ns  # noqa: E402
 
 TINY = {"depth": 1}
 
 
+def _import_agent(monkeypatch, version: str):
+    ns.install(monkeypatch, version)
+    monkeypatch.delitem(sys.modules, "mojito.agents.navsim", raising=False)
+    module = importlib.import_module("mojito.agents.navsim")
+    monkeypatch.delitem(sys.modules, "mojito.agents.navsim")  # other tests see no NAVSIM
+    return module
+
+
+@pytest.fixture(params=["v1.1", "v2"])
+def navsim_agent(request, monkeypatch):
+    """mojito.agents.navsim imported against each NAVSIM generation's stand-in."""
+    return _import_agent(monkeypatch, request.param)
+
+
+def _agent_input(seed: int = 0, *, lidar: bool = True, missing: tuple[str, ...] = ()) -> ns.AgentInput:
+    rng = np.random.default_rng(seed)
+    cams = ns.Cameras(*(ns.Camera() if name in missing else
+                        ns.Camera(image=rng.integers(0, 255, (1080, 1920, 3), dtype=np.uint8))
+                        for name in ns.Cameras.__dataclass_fields__))
+    xyz = np.concatenate([rng.uniform([0, -16, -2], [32, 16, 3], (3000, 3)), np.zeros((3000, 3))], axis=1)
+    status = ns.EgoStatus(np.zeros(3), np.array([6.0, 0.1]), np.array([0.3, 0.0]), np.array([0, 1, 0, 0]))
+    cloud = ns.Lidar(xyz.T.astype(np.float32)) if lidar else ns.Lidar()
+    return ns.AgentInput(ego_statuses=[status] * 4, cameras=[cams] * 4, lidars=[cloud] * 4)
+
+
 def test_agent_plans_through_navsims_template_method(navsim_agent):
     agent = navsim_agent.MojitoAgent(preset="tiny", model_overrides=TINY)
-    assert isinstance(agent, AbstractAgent) and agent.name() == "mojito" and not agent.requires_scene
+    assert isinstance(agent, sys.modules["navsim.agents.abstract_agent"].AbstractAgent)
+    assert agent.name() == "mojito" and not agent.requires_scene
     agent.initialize()
     sensors = agent.get_sensor_config()
-    assert sensors.cam_f0 == [3] and sensors.lidar_pc == [3] and sensors.cam_b0 is False
+    assert sensors.get_sensors_at_iteration(3) == ["cam_f0", "cam_l0", "cam_r0", "lidar_pc"]
+    assert sensors.get_sensors_at_iteration(0) == []
     features = agent.get_feature_builders()[0].compute_features(_agent_input())
     cfg = agent.model.config
     assert features["image"].shape == (3, *cfg.image_size)
@@ -226,13 +60,86 @@ def test_agent_plans_through_navsims_template_method(navsim_agent):
     assert features["lidar_centers"].shape == (cfg.num_pillars, 3) and features["lidar_mask"].dtype == torch.bool
     torch.testing.assert_close(features["status"], torch.tensor([0, 1, 0, 0, 6.0, 0.1, 0.3, 0.0]))
     traj = agent.compute_trajectory(_agent_input())
-    assert isinstance(traj, Trajectory) and traj.poses.shape == (8, 3) and np.all(np.isfinite(traj.poses))
+    assert isinstance(traj, ns.Trajectory) and traj.poses.shape == (8, 3) and np.all(np.isfinite(traj.poses))
+
+
+def test_other_trajectory_samplings_are_refused(navsim_agent):
+    for sampling in (ns.TrajectorySampling(time_horizon=4, interval_length=0.1), ns.TrajectorySampling(num_poses=10,
+                                                                                                     interval_length=0.5)):
+        with pytest.raises(ValueError, match="8 poses at 0.5 s"):
+            navsim_agent.MojitoAgent(trajectory_sampling=sampling, preset="tiny", model_overrides=TINY)
+    agent = navsim_agent.MojitoAgent(trajectory_sampling=ns.TrajectorySampling(num_poses=8, time_horizon=4),
+                                     preset="tiny", model_overrides=TINY)
+    assert agent._trajectory_sampling.interval_length == 0.5  # noqa: SLF001 - the base class's attribute
+
+
+def test_a_camera_only_model_asks_for_no_lidar_and_runs_without_one(navsim_agent):
+    agent = navsim_agent.MojitoAgent(preset="tiny", model_overrides={**TINY, "modalities": ["camera"]})
+    assert agent.get_sensor_config().lidar_pc is False
+    features = agent.get_feature_builders()[0].compute_features(_agent_input(lidar=False))
+    assert not any(k.startswith("lidar") for k in features)
+    assert agent.compute_trajectory(_agent_input(lidar=False)).poses.shape == (8, 3)
+
+
+def test_a_missing_sensor_is_named_or_masked_when_trained_with_dropout(navsim_agent):
+    strict = navsim_agent.MojitoAgent(preset="tiny", model_overrides={**TINY, "sensor_dropout": 0.0})
+    with pytest.raises(ValueError, match="cam_l0"):
+        strict.compute_trajectory(_agent_input(missing=("cam_l0",)))
+    with pytest.raises(ValueError, match="lidar_pc"):
+        strict.compute_trajectory(_agent_input(lidar=False))
+    lenient = navsim_agent.MojitoAgent(preset="tiny", model_overrides={**TINY, "sensor_dropout": 0.5})
+    features = lenient.get_feature_builders()[0].compute_features(_agent_input(missing=("cam_r0",)))
+    assert bool(features["sensors_missing"]) and float(features["image"].abs().sum()) == 0.0
+    with torch.no_grad():  # weights that make the plan depend on every input (adaLN-Zero starts it constant)
+        for p in lenient.model.parameters():
+            p.normal_(0.0, 0.05, generator=torch.Generator().manual_seed(p.numel()))
+
+    def plan(agent_input):
+        torch.manual_seed(0)  # the same diffusion noise for each call
+        return lenient.compute_trajectory(agent_input).poses
+
+    # masking every sensor key: the plan depends on the status alone, whatever the sensor arrays hold
+    masked_a, masked_b = plan(_agent_input(missing=("cam_r0",))), plan(_agent_input(seed=3, lidar=False))
+    np.testing.assert_allclose(masked_a, masked_b, rtol=0, atol=1e-5)
+    seen_a, seen_b = plan(_agent_input(seed=1)), plan(_agent_input(seed=2))
+    assert np.abs(seen_a - seen_b).max() > 1e-3 and np.abs(seen_a - masked_a).max() > 1e-3
+    assert np.all(np.isfinite(masked_a))
+
+
+def test_inference_features_equal_the_training_cache_bit_for_bit(monkeypatch, tmp_path):
+    from mojito.data import FeatureCache, SceneFilter, SceneLoader, to_item
+    from mojito.data.split import feature_config
+    from mojito.synth import SynthConfig, synthesize
+
+    synthesize(tmp_path, SynthConfig(logs=1, seed=0, split="mini", width=160, height=90, workers=1), progress=False)
+    loader = SceneLoader(tmp_path, "mini", SceneFilter(frame_interval=1))
+    for version in ("v1.1", "v2"):
+        module = _import_agent(monkeypatch, version)
+        for overrides in ({}, {"lidar_tokenizer": "fps_knn"}, {"modalities": ["camera"]}):
+            agent = module.MojitoAgent(preset="tiny", model_overrides={**TINY, **overrides})
+            cache = FeatureCache(tmp_path / "cache", feature_config(agent.model.config))
+            for token in loader.tokens[:2]:
+                scene = loader[token]
+                cache.build([scene], progress=False)
+                agent_input = ns.agent_input_from_frames(scene.frames, scene.sensor_root, agent.get_sensor_config())
+                got = agent.get_feature_builders()[0].compute_features(agent_input)
+                want = to_item(cache.load(token))
+                if overrides.get("lidar_tokenizer") == "fps_knn":
+                    from mojito.data import FeatureDataset
+
+                    want = FeatureDataset(cache, [token], regroup=(agent.model.config.num_pillars,
+                                                                   agent.model.config.points_per_pillar))[0]
+                for key in ("image", "status", "lidar_points", "lidar_centers", "lidar_mask"):
+                    if key in want:
+                        assert torch.equal(got[key], want[key]), (version, overrides, token, key)
+                    else:
+                        assert key not in got
 
 
 def test_agent_trains_through_navsims_loss_and_optimizers(navsim_agent):
     agent = navsim_agent.MojitoAgent(preset="tiny", model_overrides=TINY, batch_size=64, warmup_steps=2, max_steps=10)
     future = np.stack([np.arange(1, 9) * 3.0, np.zeros(8), np.zeros(8)], axis=1)
-    targets = agent.get_target_builders()[0].compute_targets(Scene(future))
+    targets = agent.get_target_builders()[0].compute_targets(ns.Scene(future))
     torch.testing.assert_close(targets["trajectory"], torch.tensor(future, dtype=torch.float32))
     features = agent.get_feature_builders()[0].compute_features(_agent_input())
     batch_f = {k: torch.stack([v, v]) for k, v in features.items()}
@@ -261,7 +168,7 @@ def test_agent_loads_a_mojito_train_checkpoint(navsim_agent, tmp_path):
                    progress=False)
     agent = navsim_agent.MojitoAgent(checkpoint_path=str(result.checkpoint))
     agent.initialize()
-    saved = torch.load(result.checkpoint, weights_only=False)["model"]
+    saved = torch.load(result.checkpoint, weights_only=True)["model"]
     for k, v in agent.model.state_dict().items():
         assert torch.equal(v, saved[k]), k
     assert agent.model.config.depth == TINY["depth"]
@@ -272,3 +179,13 @@ def test_import_without_navsim_names_what_is_missing(monkeypatch):
     monkeypatch.delitem(sys.modules, "mojito.agents.navsim", raising=False)
     with pytest.raises(ImportError, match="NAVSIM"):
         importlib.import_module("mojito.agents.navsim")
+
+
+def test_against_the_real_navsim_when_installed():
+    pytest.importorskip("navsim.agents.abstract_agent", reason="NAVSIM is not installed (it is not on PyPI)")
+    from navsim.agents.abstract_agent import AbstractAgent
+
+    from mojito.agents.navsim import MojitoAgent
+
+    agent = MojitoAgent(preset="tiny", model_overrides=TINY)
+    assert isinstance(agent, AbstractAgent) and agent.get_sensor_config().get_sensors_at_iteration(3)

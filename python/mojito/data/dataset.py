@@ -9,7 +9,7 @@ import torch
 from torch.utils.data import Dataset
 
 from mojito.data.cache import FeatureCache
-from mojito.data.features import fps_knn_tokens, lidar_tokens, scene_seed
+from mojito.data.features import cloud_seed, fps_knn_tokens, lidar_tokens, scene_seed
 
 BATCH_KEYS = ("image", "lidar_points", "lidar_centers", "lidar_mask", "status", "target", "bev")
 
@@ -38,7 +38,7 @@ class FeatureDataset(Dataset):
         if regroup is not None:
             for t in self.tokens:
                 cloud = cache.load(t)["lidar_cloud"]
-                self._groups[t] = fps_knn_tokens(cloud, *regroup, scene_seed(t, cache.cfg.seed) % (1 << 31))
+                self._groups[t] = fps_knn_tokens(cloud, *regroup, cloud_seed(cloud, cache.cfg.seed) % (1 << 31))
 
     def set_epoch(self, epoch: int) -> None:
         """Selects the pillar draw of this epoch (epoch 0 is the cached one)."""

@@ -17,7 +17,7 @@ import numpy as np
 
 from mojito.data.openscene import Scene
 
-FEATURE_FORMAT = 1  # bump when the meaning of a feature changes: every cache built before becomes stale
+FEATURE_FORMAT = 2  # bump when the meaning of a feature changes: every cache built before becomes stale
 
 
 @dataclass(frozen=True)
@@ -67,9 +67,17 @@ class FeatureConfig:
 
 
 def scene_seed(token: str, seed: int, epoch: int = 0) -> int:
-    """A 63-bit seed from (token, config seed, epoch): the same scene always samples the same pillars."""
+    """A 63-bit seed from (token, config seed, epoch): the pillar draw of a training epoch > 0."""
     digest = hashlib.blake2b(f"{token}/{seed}/{epoch}".encode(), digest_size=8).digest()
     return int.from_bytes(digest, "little") >> 1
+
+
+def cloud_seed(cloud: np.ndarray, seed: int) -> int:
+    """A 63-bit seed from the cropped cloud itself and the config seed: the same scan always samples the same
+    pillars, in the feature cache and at inference (where NAVSIM's AgentInput carries no scene token)."""
+    h = hashlib.blake2b(digest_size=8, key=int(seed).to_bytes(8, "little", signed=True))
+    h.update(np.ascontiguousarray(cloud, dtype=np.float32).tobytes())
+    return int.from_bytes(h.digest(), "little") >> 1
 
 
 # ---------------------------------------------------------------------------------------------------------
@@ -168,22 +176,29 @@ def build_features(scene: Scene, cfg: FeatureConfig) -> dict[str, np.ndarray | s
     }
     if cfg.lidar:
         cloud = crop_cloud(scene.lidar(), cfg)
-        out.update(lidar_tokens(cloud, cfg, scene_seed(scene.token, cfg.seed)))
+        out.update(lidar_tokens(cloud, cfg, cloud_seed(cloud, cfg.seed)))
         if cfg.keep_points:
             out["lidar_cloud"] = cloud
     return out
 
 
-def features_from_sensors(images: dict[str, np.ndarray], points: np.ndarray, status: np.ndarray,
-                          cfg: FeatureConfig, seed: int) -> dict[str, np.ndarray]:
+def features_from_sensors(images: dict[str, np.ndarray], points: np.ndarray | None, status: np.ndarray,
+                          cfg: FeatureConfig, regroup: tuple[int, int] | None = None) -> dict[str, np.ndarray]:
     """A scene's model inputs from raw sensors (NAVSIM's AgentInput): the cam_l0 | cam_f0 | cam_r0 strip, LiDAR
-    tokens of the (M, 3+) cloud, the 8-d status; the same computation as `build_features` (no batch dim,
-    image as uint8 (3, H, W)). `seed` is the pillar-sampling seed (`scene_seed(token, cfg.seed)` in the cache)."""
+    tokens of the (M, 3+) cloud, the 8-d status; the same computation as `build_features` and the feature
+    cache, bit for bit (no batch dim, image as uint8 (3, H, W)). `regroup` = (groups, group size): Uni3D's
+    FPS + KNN groups instead of pillars, as `FeatureDataset` regroups the cached cloud."""
     out: dict[str, np.ndarray] = {
         "image": camera_feature(images["cam_l0"], images["cam_f0"], images["cam_r0"], cfg.image_size),
         "status": np.asarray(status, dtype=np.float32).reshape(8),
     }
     if cfg.lidar:
+        if points is None:
+            raise ValueError("this feature configuration reads the LiDAR, and the input has no point cloud")
         cloud = crop_cloud(np.asarray(points, dtype=np.float32), cfg)
-        out.update(lidar_tokens(cloud, cfg, seed))
+        seed = cloud_seed(cloud, cfg.seed)
+        if regroup is None:
+            out.update(lidar_tokens(cloud, cfg, seed))
+        else:
+            out.update(fps_knn_tokens(cloud, *regroup, seed % (1 << 31)))
     return out

@@ -392,7 +392,8 @@ class Mojito(nn.Module):
 
     @torch.no_grad()
     def plan(self, batch: dict[str, Tensor], num_samples: int = 1, steps: int = 2,
-             generator: torch.Generator | None = None, *, cache_sensors: bool = True) -> Tensor:
+             generator: torch.Generator | None = None, *, cache_sensors: bool = True,
+             drop_sensors: Tensor | None = None) -> Tensor:
         """Sample trajectories: (B, num_samples, 8, 3) in metres/radians, ego rear-axle frame.
 
         DPM-Solver++ with `steps` steps (steps + 1 network evaluations) from x_T = clamp(N(0, I), -1, 1),
@@ -400,7 +401,8 @@ class Mojito(nn.Module):
         (the module's mode is restored afterwards). The sensor context is computed once per scene and shared
         by its samples and all solver steps (see the module docstring for what that covers); in cross mode the
         sensor queries' outputs are cached too, unless `cache_sensors` is False (the same plan, through the
-        uncached joint pass that `record_attention` observes).
+        uncached joint pass that `record_attention` observes). `drop_sensors` (B,) bool plans those scenes with
+        every sensor key masked, as `sensor_dropout` trains (for a scene whose sensors are missing).
         """
         if not isinstance(num_samples, int) or num_samples < 1:
             raise ValueError(f"num_samples must be a positive int, got {num_samples!r}")
@@ -410,7 +412,7 @@ class Mojito(nn.Module):
         was_training = self.training
         self.eval()
         try:
-            ctx = self.encode(batch)
+            ctx = self.encode(batch, drop_sensors)
             if cache_sensors and self.config.joint_attention == "cross":
                 ctx = self.cache_sensors(ctx)
             B, dev = ctx.status.shape[0], ctx.status.device
