@@ -114,8 +114,9 @@ def test_scenes_windows_filters_and_targets(world):
     assert len(SceneLoader(world, SPLIT, SceneFilter(frame_interval=1, log_names=(one_log,)))) == 2
     token = all_scenes.tokens[1]
     assert SceneLoader(world, SPLIT, SceneFilter(frame_interval=1, tokens=(token,))).tokens == [token]
-    with pytest.raises(ValueError, match="logs not found"):
-        SceneLoader(world, SPLIT, SceneFilter(log_names=("nope",)))
+    # log names the split lacks are ignored, as NAVSIM ignores them; max_scenes stops early
+    assert len(SceneLoader(world, SPLIT, SceneFilter(frame_interval=1, log_names=(one_log, "nope")))) == 2
+    assert SceneLoader(world, SPLIT, SceneFilter(frame_interval=1, max_scenes=3)).tokens == all_scenes.tokens[:3]
 
     scene = all_scenes[token]
     assert scene.current["token"] == token and scene.num_future == 10
@@ -228,8 +229,8 @@ def test_features_are_the_model_batch_and_reproducible(scenes):
 def test_cache_reuses_detects_stale_and_corrupt_entries(scenes, tmp_path):
     cfg = FeatureConfig.preset("tiny")
     cache = FeatureCache(tmp_path, cfg)
-    assert cache.build(scenes, workers=2, progress=False) == {"built": 4, "reused": 0}
-    assert cache.build(scenes, progress=False) == {"built": 0, "reused": 4}
+    assert cache.build(scenes, workers=2, progress=False) == {"built": 4, "reused": 0, "skipped": 0}
+    assert cache.build(scenes, progress=False) == {"built": 0, "reused": 4, "skipped": 0}
     token = scenes.tokens[0]
     fresh = build_features(scenes[token], cfg)
     cached = cache.load(token)
@@ -246,7 +247,7 @@ def test_cache_reuses_detects_stale_and_corrupt_entries(scenes, tmp_path):
     path.write_bytes(path.read_bytes()[:-200])  # truncated
     with pytest.raises(StaleEntry):
         cache.load(token)
-    assert cache.build(scenes, progress=False) == {"built": 1, "reused": 3}
+    assert cache.build(scenes, progress=False) == {"built": 1, "reused": 3, "skipped": 0}
     data = bytearray(path.read_bytes())
     data[len(data) // 2] ^= 0xFF  # one flipped byte inside the arrays
     path.write_bytes(bytes(data))
@@ -258,7 +259,7 @@ def test_cache_reuses_detects_stale_and_corrupt_entries(scenes, tmp_path):
     st = jpg.stat()
     os.utime(jpg, ns=(st.st_atime_ns, st.st_mtime_ns + 10**9))  # the source changed
     assert not cache.is_valid(scenes[token])
-    assert cache.build(scenes, progress=False) == {"built": 1, "reused": 3}
+    assert cache.build(scenes, progress=False) == {"built": 1, "reused": 3, "skipped": 0}
 
 
 def test_dataset_collate_and_per_epoch_resampling(scenes, tmp_path):
@@ -318,5 +319,100 @@ def test_every_damaged_cache_entry_is_stale_and_rebuilt(scenes, tmp_path):
         np.savez(path, meta=np.frombuffer(json.dumps(meta).encode(), np.uint8), **arrays)
         with pytest.raises(StaleEntry, match="meta"):
             cache.load(token)
-    assert cache.build(scenes, progress=False) == {"built": 1, "reused": 3}
+    assert cache.build(scenes, progress=False) == {"built": 1, "reused": 3, "skipped": 0}
     np.testing.assert_array_equal(cache.load(token)["image"], build_features(scenes[token], cfg)["image"])
+
+
+def test_navsim_split_files_filter_as_navsims_scene_filter(world, tmp_path):
+    """A NAVSIM split as released: `train_test_split/<name>.yaml` naming `scene_filter/<name>.yaml`, with
+    Hydra's keys, NAVSIM's field names, a log the split does not hold, and tokens."""
+    logs = sorted(p.stem for p in (world / "navsim_logs" / SPLIT).glob("*.pkl"))
+    everything = SceneLoader(world, SPLIT, SceneFilter(frame_interval=1))
+    keep = [t for t in everything.tokens if everything[t].log_name == logs[1]][:1]
+    (tmp_path / "scene_filter").mkdir()
+    (tmp_path / "scene_filter" / "mysplit.yaml").write_text(
+        "_target_: navsim.common.dataclasses.SceneFilter\n_convert_: 'all'\n\nnum_history_frames: 4\n"
+        "num_future_frames: 10\nframe_interval: 1\nhas_route: true\n\nmax_scenes: null\nlog_names:\n"
+        f"  - '{logs[1]}'\n  - '2099.01.01.00.00.00_veh-00_00000_00001'\ntokens:\n  - '{keep[0]}'\n")
+    (tmp_path / "mysplit.yaml").write_text("defaults:\n  - scene_filter: mysplit\n\ndata_split: test\n")
+    for path in (tmp_path / "mysplit.yaml", tmp_path / "scene_filter" / "mysplit.yaml"):
+        f = SceneFilter.from_yaml(path)
+        assert (f.num_history, f.num_future, f.frame_interval, f.max_scenes) == (4, 10, 1, None)
+        assert SceneLoader(world, SPLIT, f).tokens == keep
+    assert SceneFilter.from_yaml(tmp_path / "mysplit.yaml", tokens=None).frame_interval == 1
+    assert len(SceneLoader(world, SPLIT, SceneFilter.from_yaml(tmp_path / "mysplit.yaml", tokens=None))) == 2
+    (tmp_path / "bad.yaml").write_text("num_history_frame: 4\n")
+    with pytest.raises(ValueError, match="num_history_frame"):
+        SceneFilter.from_yaml(tmp_path / "bad.yaml")
+    (tmp_path / "bad.yaml").write_text("- a list\n")
+    with pytest.raises(ValueError, match="mapping"):
+        SceneFilter.from_yaml(tmp_path / "bad.yaml")
+
+
+def test_headings_are_pyquaternions_yaw_to_1e12():
+    """NAVSIM's yaw (pyquaternion: normalise, atan2(2(wz - xy), 1 - 2(y² + z²))), with pitch and roll of a few
+    degrees and quaternions that are not quite unit, against pyquaternion itself."""
+    pyquaternion = pytest.importorskip("pyquaternion")
+    from mojito.data.openscene import quaternion_yaw
+
+    rng = np.random.default_rng(0)
+    for _ in range(500):
+        yaw, pitch, roll = rng.uniform(-np.pi, np.pi), rng.uniform(-0.07, 0.07), rng.uniform(-0.07, 0.07)
+        q = pyquaternion.Quaternion(axis=[0, 0, 1], angle=yaw) * pyquaternion.Quaternion(axis=[0, 1, 0], angle=pitch) \
+            * pyquaternion.Quaternion(axis=[1, 0, 0], angle=roll)
+        wxyz = np.array(q.elements) * rng.choice([1.0, 1.0 + 1e-9, 0.999])
+        want = pyquaternion.Quaternion(*wxyz).yaw_pitch_roll[0]
+        assert abs(quaternion_yaw(wxyz) - want) <= 1e-12
+    with pytest.raises(ValueError, match="rotation"):
+        quaternion_yaw([0.0, 0.0, 0.0, 0.0])
+
+
+def test_a_missing_sensor_file_loses_that_scene_only_reported_and_resumed(world, tmp_path, capsys):
+    """`data cache` over a copy of the world with one scene's camera deleted: that scene is skipped with its
+    reason in the report and the count, the others are built; with the file back, a rerun builds it alone.
+    Shards K/N built into one folder give the same cache as one run."""
+    import shutil
+
+    copy = tmp_path / "world"
+    shutil.copytree(world, copy)
+    scenes = SceneLoader(copy, SPLIT, SceneFilter(frame_interval=1))
+    victim = scenes.tokens[0]
+    jpg = scenes[victim].sensor_paths(["CAM_F0"])[0]
+    saved = jpg.read_bytes()
+    shared = {t: scenes[t].sensor_paths(["CAM_F0"])[0] for t in scenes.tokens}
+    assert list(shared.values()).count(jpg) == 1  # the file belongs to that scene alone
+    jpg.unlink()
+    args = ["data", "cache", "--data", str(copy), "--split", SPLIT, "--out", str(tmp_path / "cache"), "--preset",
+            "tiny", "--workers", "1"]
+    assert main(args) == 0
+    out = capsys.readouterr().out
+    assert "3 built, 0 reused, 1 skipped of 4 scenes" in out
+    cache = FeatureCache(tmp_path / "cache", FeatureConfig.preset("tiny"))
+    assert set(cache.skipped()) == {victim} and "CAM_F0" in cache.skipped()[victim]
+    assert not cache.path(victim).exists() and all(cache.path(t).exists() for t in scenes.tokens[1:])
+    jpg.write_bytes(saved)
+    assert main(args) == 0
+    assert "1 built, 3 reused, 0 skipped" in capsys.readouterr().out and cache.skipped() == {}
+
+    for k in range(3):
+        sharded_args = [*args[:7], str(tmp_path / "sharded"), *args[8:], "--shard", f"{k}/3"]
+        assert main(sharded_args) == 0
+    sharded = FeatureCache(tmp_path / "sharded", FeatureConfig.preset("tiny"))
+    for t in scenes.tokens:
+        a, b = cache.load(t), sharded.load(t)
+        assert all(np.array_equal(a[k], b[k]) for k in a if k != "token")
+    with pytest.raises(SystemExit):
+        main(args + ["--shard", "3/3"])
+
+
+def test_data_cache_reads_a_navsim_split_file(world, tmp_path, capsys):
+    scenes = SceneLoader(world, SPLIT, SceneFilter(frame_interval=1))
+    split_file = tmp_path / "two.yaml"
+    split_file.write_text("num_history_frames: 4\nnum_future_frames: 10\nframe_interval: 1\ntokens:\n"
+                          + "".join(f"  - '{t}'\n" for t in scenes.tokens[:2]))
+    assert main(["data", "cache", "--data", str(world), "--split", SPLIT, "--out", str(tmp_path / "c"),
+                 "--preset", "tiny", "--scene-filter", str(split_file), "--workers", "1"]) == 0
+    assert "2 built, 0 reused, 0 skipped of 2 scenes" in capsys.readouterr().out
+    assert main(["data", "cache", "--data", str(world), "--split", SPLIT, "--out", str(tmp_path / "c"),
+                 "--preset", "tiny", "--scene-filter", str(split_file), "--max-scenes", "1", "--workers", "1"]) == 0
+    assert "0 built, 1 reused, 0 skipped of 1 scenes" in capsys.readouterr().out

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import argparse
 from dataclasses import replace
+from pathlib import Path
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -27,7 +28,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     c.add_argument("--split", default="synthetic")
     c.add_argument("--out", required=True, help="cache root")
     c.add_argument("--preset", default="paper", choices=["paper", "tiny"])
-    c.add_argument("--frame-interval", type=int, default=1)
+    c.add_argument("--frame-interval", type=int, default=None,
+                   help="stride between scene windows (default: the scene filter's, else 1)")
+    c.add_argument("--scene-filter", type=Path, default=None,
+                   help="a NAVSIM split file (train_test_split/*.yaml or scene_filter/*.yaml) that picks the scenes")
+    c.add_argument("--max-scenes", type=int, default=None, help="at most this many scenes (after the filter)")
+    c.add_argument("--shard", type=shard_arg, default=None, metavar="K/N",
+                   help="build shard K of N (K = 0 .. N-1, e.g. $SLURM_ARRAY_TASK_ID/N): the shards' outputs "
+                        "form one cache in --out")
     c.add_argument("--keep-points", action="store_true", help="also cache the cloud (per-epoch pillar resampling)")
     c.add_argument("--workers", type=int, default=0)
     v = sub.add_parser("show", help="draw one scene (cameras, map and objects, LiDAR) to a PNG")
@@ -55,11 +63,9 @@ def run(args: argparse.Namespace) -> int:
         summary = synthesize(args.out, cfg)
         print(f"wrote {len(summary['logs'])} logs, {summary['scenes']} scenes to {args.out}")
         return 0
-    from mojito.data.openscene import SceneFilter, SceneLoader
+    from mojito.data.openscene import SceneFilter, SceneLoader, scene_filter
 
     if args.data_command == "show":
-        from pathlib import Path
-
         from mojito.report.scene import plot_scene
 
         loader = SceneLoader(args.data, args.split, SceneFilter(frame_interval=1))
@@ -77,7 +83,26 @@ def run(args: argparse.Namespace) -> int:
     from mojito.data.features import FeatureConfig
 
     cfg = replace(FeatureConfig.preset(args.preset), keep_points=args.keep_points)
-    loader = SceneLoader(args.data, args.split, SceneFilter(frame_interval=args.frame_interval))
-    counts = FeatureCache(args.out, cfg).build(loader, workers=args.workers)
-    print(f"cache {cfg.key()}: {counts['built']} built, {counts['reused']} reused ({len(loader)} scenes)")
+    loader = SceneLoader(args.data, args.split, scene_filter(args.scene_filter, max_scenes=args.max_scenes,
+                                                             frame_interval=args.frame_interval))
+    cache = FeatureCache(args.out, cfg)
+    counts = cache.build(loader, workers=args.workers, shard=args.shard)
+    part = f" (shard {args.shard[0]} of {args.shard[1]})" if args.shard else ""
+    print(f"cache {cfg.key()}{part}: {counts['built']} built, {counts['reused']} reused, {counts['skipped']} skipped "
+          f"of {len(loader)} scenes")
+    if counts["skipped"]:
+        print(f"skipped scenes and why: {cache.skipped_path(args.shard)}")
     return 0
+
+
+def shard_arg(text: str) -> tuple[int, int]:
+    """`K/N` -> (K, N) with 0 <= K < N."""
+    k, sep, n = text.partition("/")
+    try:
+        shard = int(k), int(n)
+    except ValueError:
+        shard = (-1, 0)
+    if not sep or not 0 <= shard[0] < shard[1]:
+        raise argparse.ArgumentTypeError(f"expected K/N with 0 <= K < N, got {text!r}")
+    return shard
+

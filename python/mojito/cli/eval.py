@@ -11,6 +11,7 @@ import logging
 from pathlib import Path
 
 from mojito.agents import DISPLAY_NAMES, ConstantVelocityAgent, Planner, agent_kind, load_checkpoint_model
+from mojito.data.openscene import scene_filter
 from mojito.data.split import Split
 from mojito.eval.evaluate import evaluate, write_csv
 from mojito.eval.scenes import eval_scenes
@@ -40,6 +41,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--steps", type=int, default=2, help="DPM-Solver++ steps")
     parser.add_argument("--batch-size", type=int, default=16)
     parser.add_argument("--limit", type=int, default=0, help="evaluate only the first N scenes (0 = all)")
+    parser.add_argument("--scene-filter", type=Path, default=None,
+                        help="a NAVSIM split file (train_test_split/*.yaml or scene_filter/*.yaml) picking the scenes")
+    parser.add_argument("--max-scenes", type=int, default=None, help="at most this many scenes of the filter")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--device", default="cpu")
 
@@ -47,7 +51,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s: %(message)s")
     planner, name = load_planner(args.agent, args.checkpoint, args.device)
-    split = Split(args.data, args.split, metric_cache=args.metric_cache)
+    split = Split(args.data, args.split, metric_cache=args.metric_cache,
+                  scene_filter=scene_filter(args.scene_filter, max_scenes=args.max_scenes))
     scenes = eval_scenes(split, getattr(planner, "config", None), limit=args.limit)
     if not scenes:
         raise ValueError(f"no scenes to evaluate in split {args.split!r} of {args.data}")

@@ -14,6 +14,7 @@ import torch.distributed as dist
 from mojito.agents import build_config
 from mojito.cli.args import add_config_arguments, config_from_args, load_yaml_config
 from mojito.data.dataset import collate
+from mojito.data.openscene import scene_filter
 from mojito.data.split import Split, training_datasets
 from mojito.eval.evaluate import held_out_evaluator
 from mojito.training import TrainConfig, train
@@ -37,7 +38,8 @@ def run(args: argparse.Namespace) -> int:
 
     model_cfg = build_config(cfg.agent, cfg.preset, cfg.model)
     train_set, val_set = training_datasets(cfg.data, cfg.train_split, cfg.val_split, model_cfg,
-                                           cfg.metric_cache or None, status_only=cfg.agent == "ego_mlp")
+                                           cfg.metric_cache or None, status_only=cfg.agent == "ego_mlp",
+                                           scene_filter=scene_filter(cfg.scene_filter, max_scenes=cfg.max_scenes))
     val_split = None
     if cfg.val_split and (Path(cfg.data) / "navsim_logs" / cfg.val_split).is_dir():
         val_split = Split(cfg.data, cfg.val_split)

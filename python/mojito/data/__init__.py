@@ -15,7 +15,7 @@ _EXPORTS = {
     "FeatureConfig": "features", "build_features": "features", "camera_feature": "features",
     "features_from_sensors": "features", "resize_bilinear": "features", "stitch_cameras": "features",
     "EgoStatus": "openscene", "Scene": "openscene", "SceneFilter": "openscene", "SceneLoader": "openscene",
-    "load_log": "openscene",
+    "load_log": "openscene", "scene_filter": "openscene",
     "Split": "split", "feature_config": "split", "training_datasets": "split",
 }  # fmt: skip
 

@@ -9,6 +9,7 @@ num_history - 1), as NAVSIM's SceneLoader builds them. Real logs and `mojito dat
 from __future__ import annotations
 
 import io
+import math
 import pickle
 from dataclasses import dataclass
 from pathlib import Path
@@ -59,9 +60,17 @@ def load_log(path: str | Path) -> list[dict]:
 
 
 def quaternion_yaw(q: Sequence[float]) -> float:
-    """Yaw of a (w, x, y, z) quaternion (nuPlan's Quaternion.yaw_pitch_roll[0])."""
+    """Yaw of a (w, x, y, z) quaternion exactly as NAVSIM reads it: pyquaternion's
+    `Quaternion(*q).yaw_pitch_roll[0]`, which normalises q (unless it is a unit quaternion to 1e-14) and takes
+    atan2(2(wz - xy), 1 - 2(y² + z²)) (docs/navsim_scoring.md §9.1; not the textbook ZYX yaw's + xy)."""
     w, x, y, z = (float(v) for v in q)
-    return float(np.arctan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z)))
+    norm_sq = w * w + x * x + y * y + z * z
+    if abs(1.0 - norm_sq) >= 1e-14:
+        if norm_sq == 0.0 or not math.isfinite(norm_sq):
+            raise ValueError(f"ego2global_rotation {tuple(q)} is not a rotation quaternion")
+        n = math.sqrt(norm_sq)
+        w, x, y, z = w / n, x / n, y / n, z / n
+    return float(np.arctan2(2.0 * (w * z - x * y), 1.0 - 2.0 * (y * y + z * z)))
 
 
 def frame_pose(frame: dict) -> np.ndarray:
@@ -70,9 +79,19 @@ def frame_pose(frame: dict) -> np.ndarray:
     return np.array([float(t[0]), float(t[1]), quaternion_yaw(frame["ego2global_rotation"])])
 
 
+# NAVSIM's SceneFilter field -> ours (the YAML files of navsim/planning/script/config/common/train_test_split)
+_YAML_FIELDS = {"num_history_frames": "num_history", "num_future_frames": "num_future",
+                "frame_interval": "frame_interval", "has_route": "has_route", "max_scenes": "max_scenes",
+                "log_names": "log_names", "tokens": "tokens", "include_synthetic_scenes": "include_synthetic_scenes"}
+# fields of the two-stage (synthetic scene) protocol: read, but only the original scenes are loaded here
+_YAML_SYNTHETIC = {"all_mapping", "synthetic_scene_tokens", "reactive_synthetic_initial_tokens",
+                   "non_reactive_synthetic_initial_tokens"}
+
+
 @dataclass(frozen=True)
 class SceneFilter:
-    """Which scenes to make (NAVSIM's SceneFilter): window sizes, stride, logs and tokens to keep."""
+    """Which scenes to make (NAVSIM's SceneFilter): window sizes, stride, logs and tokens to keep, at most
+    `max_scenes` of them. Log names a split does not hold are ignored, as NAVSIM ignores them."""
 
     num_history: int = 4
     num_future: int = 10
@@ -80,16 +99,57 @@ class SceneFilter:
     has_route: bool = True
     log_names: tuple[str, ...] | None = None
     tokens: tuple[str, ...] | None = None
+    max_scenes: int | None = None
+    include_synthetic_scenes: bool = False  # the two-stage protocol's synthetic scenes (not loaded here)
 
     def __post_init__(self) -> None:
         if self.num_history < 1 or self.num_future < 0:
             raise ValueError("num_history must be >= 1 and num_future >= 0")
         if self.frame_interval is not None and self.frame_interval < 1:
             raise ValueError("frame_interval must be >= 1")
+        if self.max_scenes is not None and self.max_scenes < 1:
+            raise ValueError(f"max_scenes must be >= 1 (or None for all), got {self.max_scenes}")
 
     @property
     def num_frames(self) -> int:
         return self.num_history + self.num_future
+
+    @classmethod
+    def from_yaml(cls, path: str | Path, **overrides) -> "SceneFilter":
+        """A NAVSIM split file as it is: a `scene_filter/<name>.yaml` (fields of NAVSIM's SceneFilter; Hydra's
+        `_target_` and `_convert_` are ignored), or a `train_test_split/<name>.yaml` whose `defaults` name the
+        scene filter beside it. `overrides` (our field names, e.g. max_scenes) win over the file."""
+        import yaml
+
+        path = Path(path)
+        try:
+            values = yaml.safe_load(path.read_text())
+        except (OSError, yaml.YAMLError) as err:
+            raise ValueError(f"{path}: not a readable scene-filter YAML ({err})") from err
+        if not isinstance(values, dict):
+            raise ValueError(f"{path}: a scene filter is a YAML mapping, got {type(values).__name__}")
+        for entry in values.get("defaults") or []:
+            if isinstance(entry, dict) and "scene_filter" in entry:
+                return cls.from_yaml(path.parent / "scene_filter" / f"{entry['scene_filter']}.yaml", **overrides)
+        unknown = set(values) - set(_YAML_FIELDS) - _YAML_SYNTHETIC - {"_target_", "_convert_", "defaults",
+                                                                      "data_split"}
+        if unknown:
+            raise ValueError(f"{path}: unknown SceneFilter fields {sorted(unknown)}")
+        kwargs = {ours: values[theirs] for theirs, ours in _YAML_FIELDS.items() if theirs in values}
+        for name in ("log_names", "tokens"):
+            if kwargs.get(name) is not None:
+                kwargs[name] = tuple(str(v) for v in kwargs[name])
+        return cls(**{**kwargs, **overrides})
+
+
+def scene_filter(path: str | Path | None = None, *, max_scenes: int | None = None,
+                 frame_interval: int | None = None) -> SceneFilter:
+    """The scenes a command reads: a NAVSIM split file's filter (`SceneFilter.from_yaml`), or every window at
+    stride 1 (as the synthetic world scores them) without one; `max_scenes` / `frame_interval` when given win."""
+    overrides = {k: v for k, v in (("max_scenes", max_scenes), ("frame_interval", frame_interval)) if v}
+    if path:
+        return SceneFilter.from_yaml(path, **overrides)
+    return SceneFilter(**{"frame_interval": 1, **overrides})
 
 
 @dataclass(frozen=True)
@@ -207,13 +267,10 @@ class SceneLoader:
         if not log_dir.is_dir():
             raise ValueError(f"{log_dir}: no such log folder (expected <root>/navsim_logs/<split>/<log>.pkl)")
         self.sensor_root = self.data_root / "sensor_blobs" / split
-        log_paths = sorted(log_dir.glob("*.pkl"))
+        log_paths = sorted(log_dir.glob("*.pkl"))  # NAVSIM lists the folder unsorted; sorted is reproducible
         if self.filter.log_names is not None:
             wanted = set(self.filter.log_names)
             log_paths = [p for p in log_paths if p.stem in wanted]
-            missing = wanted - {p.stem for p in log_paths}
-            if missing:
-                raise ValueError(f"logs not found in {log_dir}: {sorted(missing)[:5]}")
         tokens = set(self.filter.tokens) if self.filter.tokens is not None else None
         self._scenes: dict[str, tuple[str, list[dict]]] = {}
         f = self.filter
@@ -228,6 +285,8 @@ class SceneLoader:
                 if tokens is not None and current["token"] not in tokens:
                     continue
                 self._scenes[str(current["token"])] = (path.stem, window)
+                if f.max_scenes is not None and len(self._scenes) >= f.max_scenes:
+                    return
 
     @property
     def tokens(self) -> list[str]:

@@ -11,6 +11,7 @@ both ablation rows see the same points).
 from __future__ import annotations
 
 import dataclasses
+import logging
 from pathlib import Path
 from typing import Any
 
@@ -21,6 +22,8 @@ from mojito.data.dataset import FeatureDataset, StatusOnly, WithBev
 from mojito.data.features import FeatureConfig
 from mojito.data.openscene import Scene, SceneFilter, SceneLoader
 from mojito.geometry import to_local
+
+log = logging.getLogger("mojito.data")
 
 FEATURE_CACHE = "feature_cache"
 SCORING_SCENES = "scoring_scenes"
@@ -79,7 +82,11 @@ class Split:
         if unknown:
             raise ValueError(f"scene(s) {unknown[:3]} not in split {self.split!r} of {self.root}")
         cache = FeatureCache(self.cache_root, feature_config(model_config))
-        cache.build([self.loader[t] for t in tokens], progress=progress)
+        counts = cache.build([self.loader[t] for t in tokens], progress=progress)
+        if counts["skipped"]:
+            log.warning("%d of %d scenes of %s skipped (their sensor files are missing or unreadable): %s",
+                        counts["skipped"], len(tokens), self.split, cache.skipped_path())
+            tokens = [t for t in tokens if cache.path(t).exists()]
         regroup = None
         if model_config is not None and getattr(model_config, "lidar_tokenizer", "pillar") == "fps_knn" \
                 and model_config.use_lidar:
@@ -151,12 +158,14 @@ class Split:
 
 
 def training_datasets(root: str | Path, train_split: str, val_split: str, model_config: Any,
-                      metric_cache: str | Path | None = None, *, status_only: bool = False):
-    """(train dataset, val dataset or None) over the feature cache of `root`.
+                      metric_cache: str | Path | None = None, *, status_only: bool = False,
+                      scene_filter: SceneFilter | None = None):
+    """(train dataset, val dataset or None) over the feature cache of `root`; `scene_filter` picks the training
+    scenes (e.g. NAVSIM's navtrain), the validation split keeps all of its own.
 
     A model with an auxiliary BEV loss (`bev_weight` > 0) also gets each scene's BEV raster; `status_only` keeps
     just `status` and `target` in memory (what the ego-status MLP reads)."""
-    train = Split(root, train_split, metric_cache=metric_cache)
+    train = Split(root, train_split, metric_cache=metric_cache, scene_filter=scene_filter)
     train_set = train.features(model_config)
     val = val_set = None
     if val_split and (Path(root) / "navsim_logs" / val_split).is_dir():

@@ -35,9 +35,9 @@ def eval_scenes(split: Split, model_config: Any = None, tokens: list[str] | None
                          + ("" if split.metric_cache is not None else "; pass --metric-cache for a NAVSIM root"))
     if limit:
         tokens = tokens[:limit]
-    feats = split.features(model_config, tokens, progress=progress)
+    feats = split.features(model_config, tokens, progress=progress)  # without scenes whose sensors are missing
     out = []
-    for i, t in enumerate(tokens):
+    for i, t in enumerate(feats.tokens):
         item = feats[i]
         out.append(EvalScene(token=t, features={k: v for k, v in item.items() if k != "token"},
                              scene=split.scoring_scene(t)))

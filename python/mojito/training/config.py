@@ -28,6 +28,8 @@ class TrainConfig:
     # data
     data: str = option("", "a feature cache / data root (see mojito.data); empty when datasets are passed in")
     train_split: str = option("train", "split (log folder) to train on")
+    scene_filter: str = option("", "NAVSIM split file (train_test_split/*.yaml) picking the training scenes")
+    max_scenes: int = option(0, "train on at most this many scenes of the training split (0 = all)")
     val_split: str = option("val", "split for validation loss and PDMS ('' for none)")
     metric_cache: str = option("", "NAVSIM metric-cache folder of a NAVSIM root: BEV targets when bev_weight > 0")
     num_workers: int = option(0, "DataLoader workers per process")
@@ -63,7 +65,7 @@ class TrainConfig:
         for name in ("batch_size", "max_steps", "checkpoint_every", "log_every"):
             if getattr(self, name) <= 0:
                 raise ValueError(f"{name} must be positive, got {getattr(self, name)}")
-        for name in ("warmup_steps", "micro_batch_size", "eval_every", "val_batches", "num_workers"):
+        for name in ("warmup_steps", "micro_batch_size", "eval_every", "val_batches", "num_workers", "max_scenes"):
             if getattr(self, name) < 0:
                 raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
         if not 0.0 <= self.ema_decay < 1.0:
