@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv
+import importlib.util
 import sys
 from pathlib import Path
 
@@ -63,6 +64,14 @@ def test_cli_trains_and_evaluates_the_ego_status_mlp(world, tmp_path, capsys):
     with open(run / "val_log.csv", newline="") as f:
         val = list(csv.DictReader(f))
     assert [int(r["step"]) for r in val] == [10, 20] and all(0 <= float(r["pdms"]) <= 1 for r in val)
+    if importlib.util.find_spec("tensorboard") is not None:  # the optional extra: NAVSIM-style event files
+        from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+        events = EventAccumulator(str(run / "tensorboard"), size_guidance={"images": 0}).Reload()
+        assert {"train/loss", "train/lr", "val/val_loss", "val/pdms", "val/epdms"} <= set(events.Tags()["scalars"])
+        assert [e.step for e in events.Scalars("val/pdms")] == [10, 20]
+        assert [float(r["pdms"]) for r in val] == pytest.approx([e.value for e in events.Scalars("val/pdms")])
+        assert "val/held_out_plans" in events.Tags()["images"]
     out = tmp_path / "eval"
     assert main(["eval", "--data", str(world), "--split", "test", "--checkpoint", str(run / "checkpoint.pt"),
                  "--out", str(out)]) == 0

@@ -159,16 +159,24 @@ def write_csv(result: EvalResult, path: str | Path) -> None:
             w.writerow([r["token"], r["log_name"], *(f"{r.get(k, float('nan')):.6g}" for k in keys), traj])
 
 
-def held_out_evaluator(split: Split | None, model_config: Any = None, limit: int = 48, seed: int = 0):
-    """A training-time evaluator: held-out PDMS / EPDMS of the model on the first `limit` scenes of `split`
-    (None without a split or when it has no scoring scenes)."""
+class HeldOutEvaluator:
+    """A training-time evaluator: `evaluator(model)` -> held-out PDMS / EPDMS of the model on fixed scenes; the
+    plans of the last call stay in `last` (token -> (8, 3)), for figures of them."""
+
+    def __init__(self, scenes: Sequence[EvalScene], seed: int = 0):
+        self.scenes, self.seed = list(scenes), seed
+        self.last: dict[str, np.ndarray] = {}
+
+    def __call__(self, model: torch.nn.Module) -> dict[str, float]:
+        device = next(model.parameters()).device
+        result = evaluate(model, self.scenes, "model", seed=self.seed, device=device)
+        self.last = result.trajectories
+        return {"pdms": result.pdms, "epdms": result.epdms, "scenes": len(self.scenes)}
+
+
+def held_out_evaluator(split: Split | None, model_config: Any = None, limit: int = 48,
+                       seed: int = 0) -> HeldOutEvaluator | None:
+    """The evaluator of the first `limit` scenes of `split` (None without a split or its scoring scenes)."""
     if split is None or not split.scored_tokens():
         return None
-    scenes = eval_scenes(split, model_config, limit=limit, progress=False)
-
-    def evaluator(model: torch.nn.Module) -> dict[str, float]:
-        device = next(model.parameters()).device
-        result = evaluate(model, scenes, "model", seed=seed, device=device)
-        return {"pdms": result.pdms, "epdms": result.epdms, "scenes": len(scenes)}
-
-    return evaluator
+    return HeldOutEvaluator(eval_scenes(split, model_config, limit=limit, progress=False), seed)

@@ -82,6 +82,12 @@ def plot_bev(ax: plt.Axes, scene: Any, plans: Mapping[str, np.ndarray], *, pilla
 
 def bev_grid(items: Sequence[dict[str, Any]], path: str | Path, cols: int = 3) -> Path:
     """A grid of BEV panels, one per item (keys: scene, plans, pillars, title), with one shared legend."""
+    return _save(bev_figure(items, cols), path)
+
+
+def bev_figure(items: Sequence[dict[str, Any]], cols: int = 3) -> plt.Figure:
+    """`bev_grid`'s figure, not yet saved (for TensorBoard)."""
+    cols = max(1, min(cols, len(items)))
     rows = (len(items) + cols - 1) // cols
     fig, axes = plt.subplots(rows, cols, figsize=(3.2 * cols, 4.4 * rows), squeeze=False)
     for ax, item in zip(axes.ravel(), items):
@@ -91,7 +97,7 @@ def bev_grid(items: Sequence[dict[str, Any]], path: str | Path, cols: int = 3) -
     handles, labels = axes.ravel()[0].get_legend_handles_labels()
     fig.legend(handles, labels, loc="lower center", ncol=len(labels), fontsize=8, frameon=False)
     fig.tight_layout(rect=(0, 0.04, 1, 1))
-    return _save(fig, path)
+    return fig
 
 
 # --- camera strip --------------------------------------------------------------------------------------------

@@ -22,12 +22,13 @@ import torch
 from torch import nn
 from torch.utils.data import DataLoader, Dataset, default_collate
 
-from mojito.agents.registry import build_config, build_model, config_to_dict
+from mojito.agents.registry import DISPLAY_NAMES, build_config, build_model, config_to_dict
+from mojito.eval.evaluate import HeldOutEvaluator
 from mojito.training.config import TrainConfig, derive_seed, lr_at
 from mojito.training.ema import WeightAverage
-from mojito.training.runtime import (CHECKPOINT, TRAIN_LOG, VAL_LOG, CsvLog, Distributed, barrier, load_for_resume,
-                                     log, mean_over_ranks, save_checkpoint, seed_everything, setup_distributed,
-                                     write_yaml)
+from mojito.training.runtime import (CHECKPOINT, TRAIN_LOG, VAL_LOG, CsvLog, Distributed, TensorBoard, barrier,
+                                     load_for_resume, log, mean_over_ranks, save_checkpoint, seed_everything,
+                                     setup_distributed, write_yaml)
 
 @dataclass
 class TrainResult:
@@ -91,8 +92,9 @@ def train(cfg: TrainConfig, train_set: Dataset, val_set: Dataset | None = None, 
     loader = DataLoader(train_set, batch_sampler=_MicroBatchSampler(order, start_step, cfg.max_steps, env.rank, accum),
                         num_workers=cfg.num_workers, collate_fn=collate, pin_memory=env.device.type == "cuda",
                         persistent_workers=False)
-    train_log = val_log = None
+    train_log = val_log = tensorboard = None
     if env.is_main:
+        tensorboard = TensorBoard(out / "tensorboard", purge_step=start_step if cfg.resume else None)
         write_yaml(out / "config.yaml", {"train": cfg.to_dict(), "model": config_to_dict(model_cfg)})
         keep = start_step if cfg.resume else None
         train_log = CsvLog(out / TRAIN_LOG, ["step", "loss", "lr", "grad_norm", "samples_per_s"], keep)
@@ -130,6 +132,8 @@ def train(cfg: TrainConfig, train_set: Dataset, val_set: Dataset | None = None, 
             rate = steps_since * cfg.batch_size / max(dt, 1e-9)
             train_log.write({"step": done, "loss": f"{loss_value:.6g}", "lr": f"{scheduler.get_last_lr()[0]:.6g}",
                              "grad_norm": f"{grad_norm:.6g}", "samples_per_s": f"{rate:.4g}"})
+            tensorboard.scalars("train", done, {"loss": loss_value, "lr": scheduler.get_last_lr()[0],
+                                                "grad_norm": grad_norm, "samples_per_s": rate})
             if hasattr(bar, "set_postfix"):
                 bar.set_postfix(loss=f"{loss_value:.4f}", lr=f"{scheduler.get_last_lr()[0]:.2e}",
                                 samples_s=f"{rate:.1f}")
@@ -140,11 +144,16 @@ def train(cfg: TrainConfig, train_set: Dataset, val_set: Dataset | None = None, 
             if row is not None:
                 history.append(row)
                 val_log.write(row)
+                tensorboard.scalars("val", done, row)
+                if tensorboard.enabled and isinstance(evaluator, HeldOutEvaluator):
+                    tensorboard.figure("val/held_out_plans", done, held_out_figure(evaluator, DISPLAY_NAMES[cfg.agent]))
                 model.train()
         if done % cfg.checkpoint_every == 0 or done == cfg.max_steps:
             save_checkpoint(ckpt_path, cfg, model_cfg, model, optimizer, scheduler, done, env, ema)
     if hasattr(bar, "close"):
         bar.close()
+    if tensorboard is not None:
+        tensorboard.close()
     barrier(env)
     return TrainResult(out=out, checkpoint=ckpt_path, steps=cfg.max_steps, final_train_loss=loss_value,
                        history=history)
@@ -258,3 +267,12 @@ def _to_device(batch: dict[str, Any], device: torch.device) -> dict[str, Any]:
 def _autocast(cfg: TrainConfig, device: torch.device) -> contextlib.AbstractContextManager:
     bf16 = cfg.precision == "bf16" or (cfg.precision == "auto" and device.type == "cuda")
     return torch.autocast(device.type, dtype=torch.bfloat16) if bf16 else contextlib.nullcontext()
+
+
+def held_out_figure(evaluator: HeldOutEvaluator, name: str, scenes: int = 3) -> Any:
+    """BEV panels of the first held-out scenes with the model's last plans and the logged future."""
+    from mojito.report.figures import bev_figure
+
+    items = [{"scene": s.scene, "plans": {"Ground truth": s.ground_truth(), name: evaluator.last[s.token]},
+              "title": s.token[:12]} for s in evaluator.scenes[:scenes] if s.token in evaluator.last]
+    return bev_figure(items)

@@ -117,6 +117,37 @@ def save_atomic(obj: Any, path: Path) -> None:
     os.replace(tmp, path)
 
 
+class TensorBoard:
+    """TensorBoard event files of a run (`<out>/tensorboard/`), as NAVSIM's Lightning runs write them, when the
+    optional `tensorboard` package is installed; without it nothing is written (the CSV logs hold the same
+    numbers). On resume, events past the resumed step are dropped (they will be redone)."""
+
+    def __init__(self, folder: Path, purge_step: int | None = None):
+        try:
+            from torch.utils.tensorboard import SummaryWriter
+        except ImportError:
+            self._writer = None
+            return
+        self._writer = SummaryWriter(str(folder), purge_step=purge_step)
+
+    @property
+    def enabled(self) -> bool:
+        return self._writer is not None
+
+    def scalars(self, prefix: str, step: int, values: dict[str, Any]) -> None:
+        for key, value in values.items():
+            if self._writer is not None and key != "step" and isinstance(value, (int, float)):
+                self._writer.add_scalar(f"{prefix}/{key}", value, step)
+
+    def figure(self, tag: str, step: int, fig: Any) -> None:
+        if self._writer is not None:
+            self._writer.add_figure(tag, fig, step, close=True)
+
+    def close(self) -> None:
+        if self._writer is not None:
+            self._writer.close()
+
+
 class CsvLog:
     """Append-only CSV with a header; on resume, rows past the resumed step are dropped (they will be redone)."""
 
