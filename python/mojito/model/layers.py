@@ -5,6 +5,9 @@ Module and parameter names follow the official checkpoints where a pretrained co
 `blocks.i.*`, Uni3D `point_encoder.*`), so the loaders in `weights.py` are plain name maps.
 References (read for facts, not copied): facebookresearch/dinov3, baaivision/Uni3D, timm `eva.py`,
 facebookresearch/DiT `models.py`, and the authors' `Trimodal_SA.py` (see docs/model.md).
+
+One file of about 460 lines, in four sections (image branch, LiDAR branch, action branch, joint attention),
+because a block of MOJITO is read across all four at once, in the order the authors' code runs them.
 """
 
 from __future__ import annotations

@@ -18,6 +18,9 @@ streams read the action tokens in every joint attention, so from layer 0's joint
 x_t and must be recomputed at every evaluation; that is the price of the authors' design. With "cross"
 (sensor queries never see action keys) the whole sensor trunk is independent of x_t: `encode` runs it once
 and stores every layer's sensor keys/values, and each solver evaluation runs only the 8 action tokens.
+
+The file (about 460 lines) is the one planner class and its layer wiring: initialisation, freezing, encoding,
+denoising, the losses and the sampler read best side by side.
 """
 
 from __future__ import annotations
