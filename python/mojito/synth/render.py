@@ -19,7 +19,8 @@ from functools import lru_cache
 import numpy as np
 from PIL import Image, ImageDraw
 
-from mojito.synth.world import EGO_HEIGHT, EGO_LENGTH, EGO_REAR_TO_CENTER, EGO_WIDTH, World
+from mojito.synth.traffic import EGO_HEIGHT, EGO_LENGTH, EGO_REAR_TO_CENTER, EGO_WIDTH
+from mojito.synth.world import World
 
 # name: (x, y, z in the ego frame, yaw) — nuPlan's ring of eight cameras, roughly.
 CAMERA_MOUNTS = {

@@ -42,7 +42,8 @@ from mojito.synth.render import (
     scene_boxes,
     sensor2lidar_rotation,
 )
-from mojito.synth.world import DT, FRAME_STEPS, World, WorldConfig, make_world
+from mojito.synth.traffic import DT
+from mojito.synth.world import FRAME_STEPS, World, WorldConfig, make_world
 from mojito.scoring.scene import MAP_LAYERS, OBJECT_TYPES, SCENE_TYPES, PolygonSet, ScoringScene, save_scene
 
 FRAME_US = 500_000  # 2 Hz
