@@ -60,7 +60,9 @@ def profile(cfg: SynthConfig, index: int = 0) -> None:
     from PIL import Image
 
     from mojito.synth import writer as synth
-    from mojito.synth.render import CAMERA_MOUNTS, cast_lidar, paint_ground, render_camera, scene_boxes
+    from mojito.synth.camera import render_camera
+    from mojito.synth.lidar_scan import cast_lidar
+    from mojito.synth.render import CAMERA_MOUNTS, paint_ground, scene_boxes
     from mojito.synth.world import FRAME_STEPS
     from mojito.lidar import write_pcd
     from mojito.scoring.scene import save_scene

@@ -10,7 +10,7 @@ from hypothesis import strategies as st
 
 from mojito.data.features import resize_bilinear
 from mojito.synth.curves import Curve, convex_hull, integrate_curvature
-from mojito.synth.render import ray_box
+from mojito.synth.lidar_scan import ray_box
 
 
 @settings(max_examples=60, deadline=None)

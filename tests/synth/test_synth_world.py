@@ -5,16 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from mojito.synth.render import (
-    LIDARS,
-    MATERIALS,
-    Boxes,
-    GroundTexture,
-    cast_lidar,
-    intrinsics,
-    render_camera,
-    scene_boxes,
-)
+from mojito.synth.camera import render_camera
+from mojito.synth.lidar_scan import cast_lidar
+from mojito.synth.render import LIDARS, MATERIALS, Boxes, GroundTexture, intrinsics, scene_boxes
 from mojito.synth.writer import SynthConfig, driving_command, log_frames, scoring_scenes
 from mojito.synth.world import FRAME_STEPS, WorldConfig, make_world
 

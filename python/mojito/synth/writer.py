@@ -33,15 +33,9 @@ from tqdm import tqdm
 
 from mojito.geometry import to_local, wrap_angle
 from mojito.lidar import write_pcd
-from mojito.synth.render import (
-    CAMERA_MOUNTS,
-    cast_lidar,
-    intrinsics,
-    paint_ground,
-    render_camera,
-    scene_boxes,
-    sensor2lidar_rotation,
-)
+from mojito.synth.camera import render_camera
+from mojito.synth.lidar_scan import cast_lidar
+from mojito.synth.render import CAMERA_MOUNTS, intrinsics, paint_ground, scene_boxes, sensor2lidar_rotation
 from mojito.synth.traffic import DT
 from mojito.synth.world import FRAME_STEPS, World, WorldConfig, make_world
 from mojito.scoring.scene import MAP_LAYERS, OBJECT_TYPES, SCENE_TYPES, PolygonSet, ScoringScene, save_scene

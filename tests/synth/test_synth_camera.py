@@ -6,23 +6,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from mojito.synth.render import (
-    CAMERA_MOUNTS,
-    SUN,
-    BOX_CORNERS,
-    HAZE,
-    NEAR_PLANE,
-    Boxes,
-    GroundTexture,
-    clipped_footprint,
-    face_normal,
-    camera_pose,
-    intrinsics,
-    paint_ground,
-    ray_box,
-    render_camera,
-    scene_boxes,
-)
+from mojito.synth.camera import BOX_CORNERS, HAZE, NEAR_PLANE, SUN, clipped_footprint, render_camera
+from mojito.synth.lidar_scan import face_normal, ray_box
+from mojito.synth.render import CAMERA_MOUNTS, Boxes, GroundTexture, camera_pose, intrinsics, paint_ground, scene_boxes
 from mojito.synth.world import FRAME_STEPS, WorldConfig, make_world
 
 
