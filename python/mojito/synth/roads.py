@@ -77,8 +77,6 @@ class Arm:
     ref: Curve  # reference (divider) line, from the junction mouth outward
     in_lanes: list[int]  # lanes driving toward the junction, innermost first
     out_lanes: list[int]  # lanes driving away from it, innermost first
-    in_block: int | None
-    out_block: int | None
     half_width_in: float  # in-lanes (+ shoulder) width, on the left of the outward reference
     half_width_out: float
 
@@ -96,7 +94,6 @@ class Junction:
     connectors: dict[str, list[int]]  # exit name -> connector lanes from the approach into it
     centre: np.ndarray
     lanes_each_way: tuple[int, int]  # approach lanes toward and away from the junction
-    lane_width: float
     speed_limit: float
     signal_xy: np.ndarray  # where the approach's signal head stands, beside the stop line
     signal_yaw: float  # facing the approaching traffic
@@ -203,14 +200,14 @@ def build_junction(
     road.map_objects.append((ids(), "INTERSECTION", convex_hull(np.concatenate([np.array(mouths), *conn_pts]))))
     road.markings.append((np.stack([app.ref.offset(0.0)[0], app.ref.offset(n_fwd * w)[0]]), "white", 0.5, False))
     signal_xy = app.ref.offset(app.half_width_in + 1.0)[6]  # beside the stop line, right-hand side
-    return Junction(road, arms, connectors, centre, (n_fwd, n_back), w, limit, signal_xy, heading_in + np.pi)
+    return Junction(road, arms, connectors, centre, (n_fwd, n_back), limit, signal_xy, heading_in + np.pi)
 
 
 def _build_arm(
     road: RoadMap, ids: Ids, ref: Curve, n_in: int, n_out: int, w: float, limit: float, shoulder: float
 ) -> Arm:
     """Lanes, roadblocks, markings and sidewalks of one arm (outward reference; right-hand traffic)."""
-    arm = Arm(ref, [], [], None, None, n_in * w + shoulder, n_out * w + 1.0)
+    arm = Arm(ref, [], [], n_in * w + shoulder, n_out * w + 1.0)
     for direction, n, sign in (("in", n_in, +1.0), ("out", n_out, -1.0)):
         if n == 0:
             continue
@@ -232,9 +229,9 @@ def _build_arm(
         road.sidewalks.append(strip_polygon(ref.offset(edge + sign * 3.0), ref.offset(edge)))
         road.roadblocks[block] = lane_ids
         if direction == "in":
-            arm.in_lanes, arm.in_block = lane_ids, block
+            arm.in_lanes = lane_ids
         else:
-            arm.out_lanes, arm.out_block = lane_ids, block
+            arm.out_lanes = lane_ids
     if n_in and n_out:
         road.markings.append((ref.offset(0.12), "yellow", 0.12, False))
         road.markings.append((ref.offset(-0.12), "yellow", 0.12, False))
