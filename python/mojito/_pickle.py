@@ -1,0 +1,466 @@
+"""Memory-safe restricted unpickling for every pickle mojito reads: NAVSIM metric caches, NAVSIM / OpenScene
+log pickles and NAVSIM submission pickles.
+
+A pickle is a program, and an allow-list of globals is not enough when an allowed class trusts its state:
+numpy's `dtype.__setstate__`, `ndarray.__setstate__`, `scalar` and `_frombuffer` take flags, shapes and sizes
+from the stream (an object dtype over 8 stream bytes makes numpy read a `PyObject*` from them). So numpy never
+sees pickle-supplied state here. numpy's pickle globals (numpy 1 `numpy.core.*` and numpy 2 `numpy._core.*`
+paths, `numpy.dtype`, `numpy.ndarray`) map to this module's builders, which check the state from primitives (a
+dtype from a closed set of descr strings, the shape, the byte count, the order) and build each array with
+`np.frombuffer(...).reshape(...).copy()`. While the pickle runs it only ever holds inert stubs, so no BUILD
+opcode can reach a numpy `__setstate__`; afterwards one pass over the result swaps each stub for its array,
+scalar or dtype and refuses a stub that never got its state.
+
+Bounds, checked before the allocation they guard: the input size (for files, the decompressed size too), the
+bytes of all arrays one load builds, the nesting depth, and the memo indices (CPython's C unpickler, before
+gh-115952, zero-fills a memo table sized by the largest PUT index: 7 bytes can ask for gigabytes). Every
+failure is a ValueError: `UnsafePickleError` for what these checks refuse, a chained ValueError for anything
+else a malformed stream raises.
+"""
+
+from __future__ import annotations
+
+import bz2
+import functools
+import gc
+import gzip
+import io
+import lzma
+import math
+import pickle
+import pickletools
+import sys
+import zlib
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any, BinaryIO, NoReturn
+
+import numpy as np
+
+__all__ = ["MAX_DEPTH", "UnsafePickleError", "loads", "read_pickle_file"]
+
+MAX_DEPTH = 100  # containers within containers (an official metric cache: 10)
+_MAX_NDIM = 32  # numpy 1's limit
+_MAX_STR = 1 << 20  # characters of one 'U' element, bytes of one 'S' element
+_NUMERIC = frozenset("b1 i1 i2 i4 i8 u1 u2 u4 u8 f2 f4 f8 c8 c16".split())
+_LEAVES = frozenset((str, bytes, bytearray, int, float, complex, bool, type(None)))
+_BUSY = object()  # a stub being resolved; a slot without a value
+
+
+class UnsafePickleError(pickle.UnpicklingError, ValueError):
+    """A pickle this module refuses: a global outside the allow-list, numpy state failing its checks, a
+    malformed opcode stream, or an input past a bound."""
+
+
+def _show(x: Any) -> str:
+    """A value from the stream, briefly, for an error message (never a deep or huge repr)."""
+    small = type(x) in (str, bytes, bool, float, type(None)) or (type(x) is int and abs(x) < 1 << 64)
+    if small or (type(x) is tuple and len(x) <= _MAX_NDIM and all(type(v) is int and abs(v) < 1 << 64 for v in x)):
+        return repr(x[:40] if type(x) in (str, bytes) else x)
+    return f"a {type(x).__name__}" + (f" of length {len(x)}" if type(x) in (tuple, list) else "")
+
+
+def _dtype(descr: str, order: Any, elsize: Any) -> np.dtype:
+    """The dtype that numpy's `dtype.__reduce__` describes by descr, byte order and elsize, from a closed set:
+    bool, (u)int8-64, float16-64, complex64/128, fixed-length str and bytes, object."""
+    n = descr[1:]
+    if descr in _NUMERIC or descr == "O8":
+        want = -1
+    elif descr[:1] in ("U", "S") and n.isascii() and n.isdigit() and 0 < int(n) <= _MAX_STR:
+        want = int(n) * (4 if descr[0] == "U" else 1)
+    else:
+        raise UnsafePickleError(f"refusing numpy dtype {_show(descr)} (not bool, int, float, complex, str, bytes "
+                                "or object)")  # fmt: skip
+    orders = ("|",) if descr in ("b1", "i1", "u1", "O8") or descr[0] == "S" else ("<", ">")
+    if order not in orders or type(elsize) is not int or elsize != want:
+        raise UnsafePickleError(f"numpy dtype {descr} with byte order {_show(order)} and size {_show(elsize)}")
+    return np.dtype(order + descr)
+
+
+class _Stub:
+    """What the running pickle holds instead of a numpy object; `value` is that object once it is known."""
+
+    __slots__ = ("value",)
+    __hash__ = None  # type: ignore[assignment]  # so no stub hides in a dict key or a set
+
+    def __init__(self, value: Any = None) -> None:
+        self.value = value
+
+    def __setstate__(self, state: Any) -> None:
+        raise UnsafePickleError("BUILD state given to a numpy array or scalar that takes none")
+
+    def result(self, loader: _Loader, depth: int) -> Any:
+        if self.value is None:
+            raise UnsafePickleError("a numpy dtype or array never got its BUILD state")
+        return self.value
+
+    def release(self) -> None:
+        """Drops the references this stub holds (before the references to the stubs are counted)."""
+
+
+class _DTypeStub(_Stub):
+    """`numpy.dtype(descr, align, copy)`: the dtype is known at BUILD `(3, order, None, None, None, elsize, ...)`."""
+
+    __slots__ = ("descr",)
+
+    def __init__(self, descr: str) -> None:
+        super().__init__()
+        self.descr = descr
+
+    def __setstate__(self, state: Any) -> None:
+        if self.value is not None:
+            raise UnsafePickleError("a numpy dtype got BUILD state twice")
+        if not (type(state) is tuple and len(state) == 8 and type(state[0]) is int and state[0] == 3
+                and state[2] is None and state[3] is None and state[4] is None):  # fmt: skip
+            raise UnsafePickleError(f"numpy dtype state {_show(state)} is not (3, order, None, None, None, ...)")
+        self.value = _dtype(self.descr, state[1], state[5])
+
+
+class _ArrayStub(_Stub):
+    """`_reconstruct(ndarray, ...)` + BUILD `(1, shape, dtype, fortran, data)`. A numeric array is built at BUILD;
+    an object array keeps its objects until the load is over (they may be stubs)."""
+
+    __slots__ = ("loader", "objects", "shape", "fortran")
+
+    def __init__(self, loader: _Loader) -> None:
+        super().__init__()
+        self.loader: _Loader | None = loader
+        self.objects: tuple | None = None
+        self.shape: tuple[int, ...] = ()
+        self.fortran = False
+
+    def __setstate__(self, state: Any) -> None:
+        if self.value is not None or self.objects is not None or self.loader is None:
+            raise UnsafePickleError("a numpy array got BUILD state twice")
+        if not (type(state) is tuple and len(state) == 5 and type(state[0]) is int and state[0] == 1):
+            raise UnsafePickleError(f"numpy array state {_show(state)} is not (1, shape, dtype, fortran, data)")
+        _, shape, dtype, fortran, data = state
+        dt = _built_dtype(dtype)
+        if type(fortran) is not bool:
+            raise UnsafePickleError(f"numpy array state has the Fortran flag {_show(fortran)}")
+        if not dt.hasobject:  # native byte order, as numpy's own __setstate__ makes it
+            self.value = self.loader.array(data, dt, shape, fortran).astype(dt.newbyteorder("="), copy=False)
+            return
+        count = self.loader.count(shape)
+        if type(data) is not list or len(data) != count:
+            raise UnsafePickleError(f"an object array state does not hold one object per element (shape "
+                                    f"{_show(shape)}, {_show(data)})")  # fmt: skip
+        self.loader.charge(8 * count)  # a pointer per element
+        self.objects, self.shape, self.fortran = tuple(data), shape, fortran  # (a copy: the list may change)
+
+    def result(self, loader: _Loader, depth: int) -> Any:
+        if self.objects is None:
+            return super().result(loader, depth)
+        objects = (v if type(v) in _LEAVES else loader.swap(v, depth + 1) for v in self.objects)  # in C order
+        flat = np.fromiter(objects, dtype=object, count=len(self.objects))
+        self.value, self.objects = flat.reshape(self.shape).copy(order="F" if self.fortran else "C"), None
+        return self.value
+
+    def release(self) -> None:
+        self.loader = self.objects = None
+
+
+def _built_dtype(x: Any) -> np.dtype:
+    if type(x) is not _DTypeStub or x.value is None:
+        raise UnsafePickleError(f"expected a numpy dtype with its BUILD state, got {_show(x)}")
+    return x.value
+
+
+def _ndarray(*args: Any) -> NoReturn:
+    """`numpy.ndarray`: an argument of `_reconstruct` only (numpy never pickles a call to it)."""
+    raise UnsafePickleError("refusing to call numpy.ndarray (numpy pickles arrays through _reconstruct)")
+
+
+def _latin1(text: Any, encoding: Any) -> bytes:
+    """`_codecs.encode(text, 'latin1')`: how protocol 2 spells bytes (numpy's array data among them)."""
+    if type(text) is not str or encoding not in ("latin1", "latin-1"):
+        raise UnsafePickleError("_codecs.encode is allowed only as (str, 'latin1')")
+    return text.encode("latin-1")
+
+
+def _empty_bytes(*args: Any) -> bytes:
+    """`builtins.bytes()`: how protocol 2 spells b''."""
+    if args:
+        raise UnsafePickleError("builtins.bytes is allowed only without arguments")
+    return b""
+
+
+class _Unpickler(pickle.Unpickler):
+    def __init__(self, file: BinaryIO, table: Mapping[tuple[str, str], Any]) -> None:
+        super().__init__(file)
+        self._table = table
+
+    def find_class(self, module: str, name: str) -> Any:
+        try:
+            return self._table[(module, name)]
+        except KeyError:
+            raise UnsafePickleError(f"refusing to construct {module}.{name} (a pickle is code; only what these "
+                                    "files hold is allowed)") from None  # fmt: skip
+
+
+class _Loader:
+    """One load: the numpy builders, with this load's array budget; the stubs they made; the swap pass."""
+
+    def __init__(self, limit: int, max_depth: int) -> None:
+        self.limit, self.left, self.max_depth = limit, limit, max_depth
+        self.stubs: list[_Stub] = []
+        self.seen: dict[int, Any] = {}  # id of each object swapped -> its result
+
+    def table(self, allowed: Mapping[tuple[str, str], Any]) -> dict[tuple[str, str], Any]:
+        """`allowed` plus this load's numpy builders (and protocol 2's spelling of bytes)."""
+        own: dict[tuple[str, str], Any] = {("numpy", "dtype"): self.dtype, ("numpy", "ndarray"): _ndarray,
+                                           ("_codecs", "encode"): _latin1, ("builtins", "bytes"): _empty_bytes,
+                                           ("__builtin__", "bytes"): _empty_bytes}  # fmt: skip
+        for core in ("numpy.core", "numpy._core"):
+            own[(f"{core}.multiarray", "_reconstruct")] = self.reconstruct
+            own[(f"{core}.multiarray", "scalar")] = self.scalar
+            own[(f"{core}.numeric", "_frombuffer")] = self.frombuffer
+        if own.keys() & allowed.keys():
+            raise TypeError(f"allowed names globals this module builds: {sorted(own.keys() & allowed.keys())}")
+        return {**allowed, **own}
+
+    def load(self, data: bytes, table: Mapping[tuple[str, str], Any]) -> Any:
+        unpickler = _Unpickler(io.BytesIO(data), table)
+        result = unpickler.load()
+        del unpickler  # its memo holds every object
+        result = result if type(result) in _LEAVES else self.swap(result, 0)
+        self.seen.clear()
+        for i in range(len(self.stubs)):  # (indices: a loop variable would be one more reference)
+            self.stubs[i].release()
+        for i in range(len(self.stubs)):  # a stub still referenced beyond the list sits where no swap reaches
+            if sys.getrefcount(self.stubs[i]) > 2:
+                raise UnsafePickleError("a numpy object is held where it cannot be swapped in (a recursive tuple, "
+                                        "a dict key, a set or an opaque object)")  # fmt: skip
+        return result
+
+    def charge(self, nbytes: int) -> None:
+        self.left -= nbytes
+        if self.left < 0:
+            raise UnsafePickleError(f"its numpy arrays would hold more than {self.limit} bytes")
+
+    def count(self, shape: Any) -> int:
+        if not (type(shape) is tuple and len(shape) <= _MAX_NDIM
+                and all(type(n) is int and 0 <= n <= self.limit for n in shape)):  # fmt: skip
+            raise UnsafePickleError(f"numpy array shape {_show(shape)} is not a tuple of at most {_MAX_NDIM} "
+                                    f"sizes in 0..{self.limit}")  # fmt: skip
+        return math.prod(shape)
+
+    def array(self, data: Any, dt: np.dtype, shape: Any, fortran: bool) -> np.ndarray:
+        count = self.count(shape)
+        if type(data) not in (bytes, bytearray, memoryview) or len(data) != count * dt.itemsize:
+            raise UnsafePickleError(f"numpy array data is {_show(data)}, not the {count * dt.itemsize} bytes of "
+                                    f"shape {shape} and dtype {dt}")  # fmt: skip
+        self.charge(len(data))
+        return np.frombuffer(data, dt, count).reshape(shape, order="F" if fortran else "C").copy(order="K")
+
+    def stub(self, stub: _Stub) -> _Stub:
+        self.stubs.append(stub)
+        return stub
+
+    def dtype(self, *args: Any) -> _Stub:
+        if not (len(args) == 3 and type(args[0]) is str and type(args[1]) is bool and type(args[2]) is bool):
+            raise UnsafePickleError(f"numpy.dtype arguments {_show(args)} are not (descr, align, copy)")
+        return self.stub(_DTypeStub(args[0]))
+
+    def reconstruct(self, cls: Any, *args: Any) -> _Stub:
+        if cls is not _ndarray:
+            raise UnsafePickleError(f"numpy _reconstruct of {_show(cls)}, not of numpy.ndarray")
+        return self.stub(_ArrayStub(self))
+
+    def scalar(self, dtype: Any, *args: Any) -> _Stub:
+        dt = _built_dtype(dtype)
+        if dt.hasobject or len(args) != 1 or type(args[0]) is not bytes or len(args[0]) != dt.itemsize:
+            raise UnsafePickleError(f"numpy scalar of dtype {dt} from {_show(args)}, not {dt.itemsize} bytes")
+        self.charge(dt.itemsize)
+        return self.stub(_Stub(np.frombuffer(args[0], dt)[0]))
+
+    def frombuffer(self, buf: Any, dtype: Any, shape: Any, order: Any) -> _Stub:
+        """numpy's array under protocol 5: `_frombuffer(buffer, dtype, shape, order)`, the buffer in-band."""
+        dt = _built_dtype(dtype)
+        if dt.hasobject or order not in ("C", "F"):
+            raise UnsafePickleError(f"numpy _frombuffer of dtype {dt} in order {_show(order)}")
+        data = buf.raw() if isinstance(buf, pickle.PickleBuffer) else buf
+        return self.stub(_Stub(self.array(data, dt, shape, order == "F")))
+
+    def swap(self, obj: Any, depth: int) -> Any:
+        """`obj` (not a leaf) with each stub in it swapped for its value: lists, dicts and a caller's classes
+        (their __slots__ and __dict__) in place, tuples rebuilt. A stub anywhere else (a dict key, a set, a
+        tuple subclass: none are numpy's) stays, and is refused by its reference count. Of the objects
+        visited only old tuples are freed meanwhile, and only new objects, never visited, can take their ids."""
+        done = self.seen.get(id(obj))
+        if done is not None:
+            if done is _BUSY:
+                raise UnsafePickleError("an object array contains itself")
+            return done
+        if depth > self.max_depth:
+            raise UnsafePickleError(f"containers nest deeper than {self.max_depth} levels")
+        t = type(obj)
+        self.seen[id(obj)] = obj  # a cycle back to a tuple being rebuilt finds the old one (refused later)
+        if isinstance(obj, dict):
+            self.swap_values(obj, obj.items(), depth)
+        elif isinstance(obj, list):
+            self.swap_values(obj, enumerate(obj), depth)
+        elif isinstance(obj, _Stub):
+            self.seen[id(obj)] = _BUSY
+            self.seen[id(obj)] = obj = obj.result(self, depth)
+            return obj
+        elif t is tuple:
+            items = list(obj)
+            if self.swap_values(items, enumerate(items), depth):
+                self.seen[id(obj)] = obj = tuple(items)
+            return obj
+        if t is not dict and t is not list:
+            slots, has_dict = _layout(t)
+            for name in slots:
+                v = getattr(obj, name, _BUSY)
+                if v is not _BUSY and type(v) not in _LEAVES and (w := self.swap(v, depth + 1)) is not v:
+                    setattr(obj, name, w)
+            if has_dict and type(obj.__dict__) is dict:
+                self.swap_values(obj.__dict__, obj.__dict__.items(), depth)
+        return obj
+
+    def swap_values(self, target: Any, items: Any, depth: int) -> bool:
+        """Swaps the stubs among the (key, value) `items` of `target` in place; whether one was swapped."""
+        changed, leaves, depth = False, _LEAVES, depth + 1
+        for k, v in items:
+            t = type(v)
+            if t not in leaves:
+                w = v.value if t is _Stub and v.value is not None else self.swap(v, depth)
+                if w is not v:
+                    target[k], changed = w, True
+        return changed
+
+
+@functools.cache
+def _layout(t: type) -> tuple[tuple[str, ...], bool]:
+    """The slot names of a caller's class, and whether its instances have a __dict__."""
+    names: list[str] = []
+    for cls in t.__mro__:
+        slots = cls.__dict__.get("__slots__", ())
+        names += [n for n in ((slots,) if isinstance(slots, str) else slots) if n not in ("__dict__", "__weakref__")]
+    return tuple(names), t.__dictoffset__ != 0
+
+
+@functools.cache
+def _opcodes() -> tuple[bytes, dict[int, int], dict[int, str]]:
+    """From pickletools' table: the size (opcode + argument) of each opcode with a fixed-size argument, else 0;
+    the argument of the others (k > 0: a k-byte length, then data; -1 / -2: one / two lines; -3 LONG_BINPUT;
+    -4 PUT; -5 STOP); the names of the opcodes refused outright."""
+    fixed, special, refused = bytearray(256), {}, {}
+    lengths = {pickletools.TAKEN_FROM_ARGUMENT1: 1, pickletools.TAKEN_FROM_ARGUMENT4: 4,
+               pickletools.TAKEN_FROM_ARGUMENT4U: 4, pickletools.TAKEN_FROM_ARGUMENT8U: 8}  # fmt: skip
+    for op in pickletools.opcodes:
+        code, arg = ord(op.code), op.arg
+        if op.name in ("PERSID", "BINPERSID", "EXT1", "EXT2", "EXT4", "NEXT_BUFFER", "READONLY_BUFFER"):
+            refused[code] = op.name
+        elif op.name in ("LONG_BINPUT", "PUT", "STOP"):
+            special[code] = {"LONG_BINPUT": -3, "PUT": -4, "STOP": -5}[op.name]
+        elif arg is None or arg.n >= 0:
+            fixed[code] = 1 + (arg.n if arg else 0)
+        elif arg.n == pickletools.UP_TO_NEWLINE:
+            special[code] = -2 if arg.name == "stringnl_noescape_pair" else -1
+        else:
+            special[code] = lengths[arg.n]
+    return bytes(fixed), special, refused
+
+
+def _scan(data: bytes) -> None:
+    """Walks the opcodes once, before the unpickler runs them: protocol 2 to 5, known opcodes, no out-of-band
+    buffer, persistent id or extension code, STOP last, and no memo index beyond its own offset."""
+    if len(data) < 3 or data[0] != 0x80 or not 2 <= data[1] <= 5:
+        raise UnsafePickleError("not a pickle of protocol 2 to 5")
+    fixed, special, refused = _opcodes()
+    i, n = 2, len(data)
+    while i < n:
+        k = fixed[data[i]]
+        if k:
+            i += k
+            continue
+        kind = special.get(data[i])
+        if kind is None:
+            raise UnsafePickleError(f"opcode {refused[data[i]]} refused" if data[i] in refused else
+                                    f"invalid opcode {data[i]:#04x} at byte {i}")  # fmt: skip
+        if kind > 0:
+            i += 1 + kind + int.from_bytes(data[i + 1 : i + 1 + kind], "little")
+        elif kind == -3:
+            if int.from_bytes(data[i + 1 : i + 5], "little") > i:
+                raise UnsafePickleError(f"LONG_BINPUT at byte {i} names a memo index past its offset")
+            i += 5
+        elif kind == -5:
+            if i + 1 != n:
+                raise UnsafePickleError(f"{n - i - 1} bytes after the STOP opcode")
+            return
+        else:
+            end = data.find(b"\n", i + 1)
+            end = data.find(b"\n", end + 1) if kind == -2 and end > 0 else end
+            if end < 0:
+                break
+            if kind == -4 and not (data[i + 1 : end].isdigit() and int(data[i + 1 : end]) <= i):
+                raise UnsafePickleError(f"PUT at byte {i} names a memo index past its offset")
+            i = end + 1
+    raise UnsafePickleError("truncated (no STOP opcode)")
+
+
+def loads(data: bytes, *, allowed: Mapping[tuple[str, str], Any], what: str, max_bytes: int,
+          max_depth: int = MAX_DEPTH) -> Any:  # fmt: skip
+    """Unpickles `data` (protocol 2 to 5), constructing only numpy arrays, scalars and dtypes (built here) and
+    the globals in `allowed`: (module, name) -> the callable or class to use for it, e.g. an inert stand-in.
+
+    `max_bytes` bounds len(data) and also the bytes of all the arrays built (an object element counts 8). Raises
+    UnsafePickleError for what is refused, ValueError for any other failure; messages start with `what`."""
+    loader = _Loader(max_bytes, max_depth)
+    table = loader.table(allowed)
+    was_enabled = gc.isenabled()
+    gc.disable()  # every object made survives: the collector's passes meanwhile would find nothing to free
+    try:
+        if len(data) > max_bytes:
+            raise UnsafePickleError(f"{len(data)} bytes, more than the {max_bytes} allowed")
+        _scan(data)
+        return loader.load(data, table)
+    except UnsafePickleError as err:
+        raise UnsafePickleError(f"{what}: {err}") from None
+    except Exception as err:  # whatever a malformed program makes the machine raise is the input's fault
+        raise ValueError(f"{what}: malformed pickle ({type(err).__name__}: {err})") from err
+    finally:
+        loader.stubs.clear()
+        loader.seen.clear()
+        if was_enabled:
+            gc.enable()
+
+
+_COMPRESSED = {b"\xfd7zXZ\x00": lzma.LZMAFile, b"\x1f\x8b": lambda f: gzip.GzipFile(fileobj=f), b"BZh": bz2.BZ2File}
+
+
+def read_pickle_file(path: str | Path, *, allowed: Mapping[tuple[str, str], Any], what: str, max_bytes: int,
+                     max_depth: int = MAX_DEPTH) -> Any:  # fmt: skip
+    """`loads` of a pickle file, plain or xz / gzip / bz2 compressed (told by its magic bytes), decompressed
+    incrementally: the file and its content are each refused past `max_bytes`. Messages start with
+    "<path> (<what>)"; an OSError opening or reading the file itself passes through."""
+    label = f"{path} ({what})"
+    with open(path, "rb") as f:
+        size = f.seek(0, io.SEEK_END)
+        if size > max_bytes:
+            raise UnsafePickleError(f"{label}: the file holds {size} bytes, more than the {max_bytes} allowed")
+        f.seek(0)
+        head = f.read(6)
+        f.seek(0)
+        opener = next((o for magic, o in _COMPRESSED.items() if head.startswith(magic)), None)
+        if opener is None:
+            data = f.read()
+        else:
+            try:
+                data = _read_capped(opener(f), max_bytes)
+            except UnsafePickleError as err:
+                raise UnsafePickleError(f"{label}: {err}") from None
+            except (OSError, EOFError, lzma.LZMAError, zlib.error) as err:
+                raise ValueError(f"{label}: not a readable compressed stream ({type(err).__name__}: {err})") from err
+    return loads(data, allowed=allowed, what=label, max_bytes=max_bytes, max_depth=max_depth)
+
+
+def _read_capped(stream: BinaryIO, max_bytes: int) -> bytes:
+    out = bytearray()
+    while chunk := stream.read(min(1 << 20, max_bytes + 1 - len(out))):
+        out += chunk
+        if len(out) > max_bytes:
+            raise UnsafePickleError(f"decompresses to more than the {max_bytes} bytes allowed")
+    return bytes(out)
