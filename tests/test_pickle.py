@@ -1,0 +1,587 @@
+"""mojito._pickle, the one restricted unpickler of metric caches, logs and submissions.
+
+Round trips against `pickle.loads` of trusted data (every supported dtype, byte order and layout, scalars,
+object arrays, protocols 2 to 5, numpy 1 and numpy 2 module paths); each hostile reproducer in its own
+subprocess under a 3 GiB address-space limit, which must end normally with a ValueError (and, as a control,
+does not through plain `pickle.loads`); bounds; and every official metric cache loaded bit-identically to
+today's reader.
+"""
+
+from __future__ import annotations
+
+import bz2
+import collections
+import gzip
+import json
+import lzma
+import os
+import pickle
+import pickletools
+import struct
+import subprocess
+import sys
+import types
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import mojito._pickle as P
+from mojito._pickle import UnsafePickleError, loads, read_pickle_file
+
+PROTOCOLS = (2, 3, 4, 5)
+DTYPES = ["?", "i1", "u1", "S4", "<i2", ">i2", "<i4", ">i4", "<i8", ">i8", "<u2", ">u2", "<u4", ">u4", "<u8",
+          ">u8", "<f2", ">f2", "<f4", ">f4", "<f8", ">f8", "<c8", ">c8", "<c16", ">c16", "<U3", ">U3"]  # fmt: skip
+
+
+def _load(data: bytes, allowed: dict | None = None, max_bytes: int = 1 << 24, **kw):
+    return loads(data, allowed=allowed or {}, what="test", max_bytes=max_bytes, **kw)
+
+
+def _same(mine, ref) -> None:
+    """Equal objects, arrays bit for bit (dtype, shape, layout) and, for this module's, writable and owning."""
+    assert type(mine) is type(ref), (type(mine), type(ref))
+    if isinstance(ref, np.ndarray):
+        assert (mine.dtype.str, mine.shape) == (ref.dtype.str, ref.shape)
+        assert (mine.flags.c_contiguous, mine.flags.f_contiguous) == (ref.flags.c_contiguous, ref.flags.f_contiguous)
+        assert mine.flags.writeable and mine.flags.owndata
+        if ref.dtype.hasobject:
+            for a, b in zip(mine.flat, ref.flat):
+                _same(a, b)
+        else:
+            assert mine.tobytes(order="A") == ref.tobytes(order="A")
+    elif isinstance(ref, np.generic):
+        assert mine.dtype == ref.dtype and mine.tobytes() == ref.tobytes()
+    elif isinstance(ref, dict):
+        assert list(mine) == list(ref)
+        for k in ref:
+            _same(mine[k], ref[k])
+    elif isinstance(ref, (list, tuple)):
+        assert len(mine) == len(ref)
+        for a, b in zip(mine, ref):
+            _same(a, b)
+    else:
+        assert mine == ref
+
+
+def _no_stubs(obj, seen=None) -> None:
+    seen = set() if seen is None else seen
+    if id(obj) in seen:
+        return
+    seen.add(id(obj))
+    assert not isinstance(obj, P._Stub)
+    items = obj.values() if isinstance(obj, dict) else obj.flat if isinstance(obj, np.ndarray) and obj.dtype.hasobject \
+        else obj if isinstance(obj, (list, tuple)) else ()  # fmt: skip
+    for v in items:
+        _no_stubs(v, seen)
+
+
+def _arrays() -> list[np.ndarray]:
+    """Every dtype and byte order: C, Fortran, non-contiguous, transposed, 0-d and empty."""
+    out, base = [], np.arange(12).reshape(3, 4) - 6
+    for d in DTYPES:
+        kind = np.dtype(d).kind
+        a = base.astype("U").astype(d) if kind in "US" else (base + 6 if kind == "u" else base).astype(d)
+        out += [a, np.asfortranarray(a), a[:, ::2], a.T, a[1, 2].reshape(()), a[:0], a[:, :0], a.reshape(-1)[:0]]
+    return out
+
+
+def _objects() -> np.ndarray:
+    items = [1, "text", None, 2.5, [1, 2], (3, np.arange(2.0)), {"k": np.float32(1.5)}, np.array([b"ab"]), b"x"]
+    a = np.empty(len(items), dtype=object)
+    for i, v in enumerate(items):
+        a[i] = v
+    return a
+
+
+@pytest.mark.parametrize("protocol", PROTOCOLS)
+def test_arrays_of_every_dtype_and_layout_round_trip(protocol: int) -> None:
+    data = pickle.dumps(_arrays(), protocol=protocol)
+    mine = _load(data)
+    _same(mine, pickle.loads(data))
+    _no_stubs(mine)
+
+
+@pytest.mark.parametrize("protocol", PROTOCOLS)
+def test_object_arrays_scalars_and_containers_round_trip(protocol: int) -> None:
+    obj = _objects()
+    shared = np.arange(3)
+    scalars = [np.dtype(d).type("ab" if np.dtype(d).kind in "US" else 7) for d in DTYPES]
+    value = {
+        "objects": obj,
+        "objects_2d": np.asfortranarray(np.array([[1, "a"], [None, 2.5]], dtype=object)),
+        "objects_empty": np.empty((0, 2), dtype=object),
+        "scalars": scalars + [np.float64("nan"), np.bool_(True)],
+        "nested": [(shared, {"again": shared}), shared, ((np.int8(3),),)],
+        "dtype": np.dtype(">f4"),
+        "plain": [1, 2.0, "s", b"b", None, True, (), [], {}, 10**30],
+    }
+    data = pickle.dumps(value, protocol=protocol)
+    mine = _load(data)
+    _same(mine, pickle.loads(data))
+    _no_stubs(mine)
+    nested = mine["nested"]
+    assert nested[1] is nested[0][0] is nested[0][1]["again"]  # one array, as pickled
+
+
+def _numpy1(data: bytes) -> bytes:
+    """The same pickle as numpy 1 writes it (`numpy.core.*` paths), re-encoded opcode by opcode (FRAMEs are
+    dropped: framing is optional)."""
+    ops = list(pickletools.genops(data))
+    ends = [pos for _, _, pos in ops[1:]] + [len(data)]
+    out = bytearray()
+    for (op, arg, pos), end in zip(ops, ends):
+        raw = data[pos:end]
+        if op.name == "FRAME":
+            continue
+        if op.name == "SHORT_BINUNICODE" and arg.startswith("numpy._core"):
+            new = arg.replace("numpy._core", "numpy.core").encode()
+            raw = b"\x8c" + bytes([len(new)]) + new
+        elif op.name == "GLOBAL" and arg.startswith("numpy._core"):
+            raw = b"c" + arg.replace("numpy._core", "numpy.core").replace(" ", "\n").encode() + b"\n"
+        out += raw
+    assert b"numpy._core" not in out and b"numpy.core.multiarray" in out
+    return bytes(out)
+
+
+@pytest.mark.parametrize("protocol", PROTOCOLS)
+def test_numpy1_module_paths_load_the_same(protocol: int) -> None:
+    value = [_arrays()[::5], _objects(), np.float32(2.5), np.str_("ab")]
+    data = pickle.dumps(value, protocol=protocol)
+    _same(_load(_numpy1(data)), pickle.loads(data))
+
+
+# -- hand-written pickles ----------------------------------------------------------------------------------
+
+
+def _p(obj) -> bytes:
+    """The opcodes that push a primitive `obj` (protocol 3: no frame), without PROTO and STOP."""
+    return pickle.dumps(obj, protocol=3)[2:-1]
+
+
+def _global(module: str, name: str) -> bytes:
+    return b"\x8c" + bytes([len(module)]) + module.encode() + b"\x8c" + bytes([len(name)]) + name.encode() + b"\x93"
+
+
+def _dtype_ops(descr: str, state: tuple) -> bytes:
+    return _global("numpy", "dtype") + _p((descr, False, True)) + b"R" + _p(state) + b"b"
+
+
+F8 = _dtype_ops("f8", (3, "<", None, None, None, -1, -1, 0))
+OBJ = _dtype_ops("O8", (3, "|", None, None, None, -1, -1, 63))
+BAD_OBJ = _dtype_ops("O8", (3, "|", None, None, None, -1, -1, 0))  # flags 0: numpy trusts the bytes as pointers
+
+
+def _reconstruct(state_ops: bytes | None) -> bytes:
+    """numpy's `_reconstruct(ndarray, (0,), b'b')`, then BUILD with the state `state_ops` push (None: no BUILD)."""
+    call = _global("numpy.core.multiarray", "_reconstruct") + b"(" + _global("numpy", "ndarray") + _p((0,)) + \
+        _p(b"b") + b"tR"  # fmt: skip
+    return call if state_ops is None else call + state_ops + b"b"
+
+
+def _bytearray(buf: bytes) -> bytes:
+    return b"\x96" + struct.pack("<Q", len(buf)) + buf  # BYTEARRAY8, as protocol 5 writes an in-band buffer
+
+
+def _frombuffer(buf: bytes, dtype: bytes, shape: tuple, order: str = "C") -> bytes:
+    return _global("numpy.core.numeric", "_frombuffer") + b"(" + _bytearray(buf) + dtype + _p(shape) + \
+        _p(order) + b"tR"  # fmt: skip
+
+
+def _array_state(shape: tuple, dtype: bytes, data: bytes, fortran: bool = False) -> bytes:
+    return b"(" + _p(1) + _p(shape) + dtype + _p(fortran) + data + b"t"
+
+
+def _pickle(*ops: bytes) -> bytes:
+    return b"\x80\x05" + b"".join(ops) + b"."
+
+
+# The reproducers of the defects this module fixes (what plain `pickle.loads` does with each, under 3 GiB).
+REPRODUCERS = {
+    # dtype('O') with flags 0, then scalar(dtype, 8 bytes): numpy takes the bytes as a PyObject* (SIGSEGV)
+    "object_scalar": _pickle(_global("numpy.core.multiarray", "scalar"), b"(", BAD_OBJ, _p(b"A" * 8), b"tR"),
+    # ndarray((0,)) + BUILD of a 10**6-object state holding one object: __setstate__ reads past the list
+    "ndarray_short_list": _pickle(_global("numpy", "ndarray"), _p(((0,),)), b"R",
+                                  _array_state((10**6,), OBJ, _p([1])), b"b"),  # fmt: skip
+    "reconstruct_short_list": _pickle(_reconstruct(_array_state((10**6,), OBJ, _p([1])))),
+    # 144 bytes, np.ndarray((2**27,), 'O'): 1 GiB allocated and zeroed
+    "gigabyte_object_array": _pickle(_global("numpy", "ndarray"), _p(((2**27,), "O")), b"R"),
+    # the C unpickler sizes its memo by the largest index: 16 GiB zero-filled for 7 bytes
+    "long_binput": b"\x80\x02]r\x00\x00\x00\x40.",
+    "put": b"\x80\x02]p1073741824\n.",
+}
+
+_CHILD = """
+import resource, sys, time
+resource.setrlimit(resource.RLIMIT_AS, (3 << 30, 3 << 30))
+import pickle
+from mojito._pickle import loads, read_pickle_file
+data = sys.stdin.buffer.read()
+t = time.perf_counter()
+try:
+    if sys.argv[1] == "plain":
+        pickle.loads(data)
+    elif sys.argv[1] == "file":
+        read_pickle_file(data.decode(), allowed={}, what="bomb", max_bytes=64 << 20)
+    else:
+        loads(data, allowed={}, what="reproducer", max_bytes=64 << 20)
+except ValueError as err:  # (MemoryError is no ValueError: it fails the test)
+    print("ValueError", round(time.perf_counter() - t, 3), err)
+    sys.exit(0)
+print("loaded")
+"""
+
+
+def _child(data: bytes, mode: str = "safe", timeout: float = 20.0) -> subprocess.CompletedProcess:
+    """Runs one load in a fresh interpreter limited to 3 GiB of address space."""
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(Path(P.__file__).parents[1]),
+                                                        os.environ.get("PYTHONPATH", "")])}  # fmt: skip
+    env.update(OMP_NUM_THREADS="1", OPENBLAS_NUM_THREADS="1")
+    return subprocess.run([sys.executable, "-c", _CHILD, mode], input=data, capture_output=True, timeout=timeout,
+                          env=env)  # fmt: skip
+
+
+REFUSALS = {"object_scalar": b"scalar of dtype object", "ndarray_short_list": b"refusing to call numpy.ndarray",
+            "reconstruct_short_list": b"one object per element", "gigabyte_object_array": b"refusing to call numpy.ndarray",
+            "long_binput": b"memo index past its offset", "put": b"memo index past its offset"}  # fmt: skip
+
+
+@pytest.mark.parametrize("name", sorted(REPRODUCERS))
+def test_reproducers_end_as_value_errors_in_a_limited_process(name: str) -> None:
+    """Each refused by the check meant for it (not by a MemoryError the limit provoked), at once."""
+    proc = _child(REPRODUCERS[name])
+    assert proc.returncode == 0 and proc.stdout.startswith(b"ValueError"), (proc.returncode, proc.stdout,
+                                                                            proc.stderr[-2000:])  # fmt: skip
+    assert REFUSALS[name] in proc.stdout and b"MemoryError" not in proc.stdout, proc.stdout
+    assert float(proc.stdout.split()[1]) < 1.0
+
+
+@pytest.mark.parametrize("name", ["object_scalar", "ndarray_short_list", "gigabyte_object_array", "long_binput"])
+def test_reproducers_do_harm_through_plain_pickle(name: str) -> None:
+    """The control: the same bytes through `pickle.loads` crash, run out of memory or build what they ask for."""
+    proc = _child(REPRODUCERS[name], "plain")
+    assert proc.returncode != 0 or proc.stdout.startswith(b"loaded"), proc.stdout
+
+
+def test_an_lzma_bomb_is_refused_at_the_cap(tmp_path: Path) -> None:
+    """2.5 GiB of zeros in 400 KB (xz streams may follow each other): refused once 64 MiB came out."""
+    bomb = tmp_path / "bomb.pkl"
+    bomb.write_bytes(lzma.compress(b"\0" * (8 << 20), preset=0) * 320)
+    assert bomb.stat().st_size < 1 << 20
+    proc = _child(str(bomb).encode(), "file")
+    assert proc.returncode == 0 and b"decompresses to more than" in proc.stdout, (proc.stdout, proc.stderr[-2000:])
+    assert float(proc.stdout.split()[1]) < 5.0
+
+
+# -- refusals ---------------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("module,name", [("os", "system"), ("builtins", "eval"), ("subprocess", "Popen"),
+                                         ("numpy", "load"), ("torch", "load"), ("builtins", "getattr"),
+                                         ("posix", "system"), ("numpy.core.multiarray", "fromstring"),
+                                         ("pickle", "loads"), ("copyreg", "_reconstructor")])  # fmt: skip
+def test_a_global_outside_the_allow_list_is_refused_without_running(tmp_path: Path, module: str, name: str) -> None:
+    marker = tmp_path / "ran"
+    arg = _p((f"touch {marker}",))
+    for data in (_pickle(_global(module, name), arg, b"R"),  # STACK_GLOBAL
+                 b"\x80\x02c" + f"{module}\n{name}\n".encode() + arg + b"R.",  # GLOBAL
+                 b"\x80\x02(" + _p(f"touch {marker}") + f"i{module}\n{name}\n".encode() + b"."):  # INST
+        with pytest.raises(UnsafePickleError, match=f"refusing to construct {module}.{name}"):
+            _load(data, allowed={("collections", "OrderedDict"): collections.OrderedDict})
+    assert not marker.exists()
+
+
+def test_the_allow_list_cannot_replace_numpy_builders() -> None:
+    with pytest.raises(TypeError, match="builds"):
+        _load(_pickle(_p(1)), allowed={("numpy", "dtype"): np.dtype})
+
+
+@pytest.mark.parametrize("data,match", [
+    (_pickle(_reconstruct(None)), "never got its BUILD state"),
+    (_pickle(_global("numpy", "dtype"), _p(("f8", False, True)), b"R"), "never got its BUILD state"),
+    (_pickle(F8, _p((3, "<", None, None, None, -1, -1, 0)), b"b"), "BUILD state twice"),
+    (_pickle(_frombuffer(b"\0" * 8, F8, (1,)), _p((1, (1,))), b"b"), "takes none"),
+    (_pickle(_reconstruct(_array_state((2,), OBJ, _p([1, 2]))), _p((1,)), b"b"), "twice"),
+    (_pickle(_reconstruct(_array_state((3,), F8, _p(b"\0" * 16)))), "not the 24 bytes"),
+    (_pickle(_reconstruct(_array_state((2,), OBJ, _p(b"\0" * 16)))), "one object per element"),
+    (_pickle(_reconstruct(_array_state((-1,), F8, _p(b"")))), "shape"),
+    (_pickle(_reconstruct(_array_state((True,), F8, _p(b"\0" * 8)))), "shape"),
+    (_pickle(_reconstruct(_array_state((1,) * 33, F8, _p(b"\0" * 8)))), "shape"),
+    (_pickle(_reconstruct(_array_state((1,), F8, _p(b"\0" * 8), 1))), "Fortran flag"),
+    (_pickle(_frombuffer(b"", F8, (2**40,))), "shape"),
+    (_pickle(_frombuffer(b"\0" * 8, F8, (2,))), "not the 16 bytes"),
+    (_pickle(_frombuffer(b"\0" * 8, OBJ, (1,))), "_frombuffer of dtype object"),
+    (_pickle(_frombuffer(b"\0" * 8, F8, (1,), "K")), "order"),
+    (_pickle(_global("numpy.core.multiarray", "scalar"), b"(", OBJ, _p(b"A" * 8), b"tR"), "scalar of dtype object"),
+    (_pickle(_global("numpy.core.multiarray", "scalar"), b"(", F8, _p(b"A" * 7), b"tR"), "not 8 bytes"),
+    (_pickle(_global("numpy.core.multiarray", "scalar"), b"(", _p("f8"), _p(b"A" * 8), b"tR"), "expected a numpy dtype"),
+    (_pickle(_global("numpy.core.multiarray", "_reconstruct"), _p((1, (0,), b"b")), b"R"), "not of numpy.ndarray"),
+    (_pickle(_dtype_ops("M8", (4, "<", None, None, None, -1, -1, 0, (None, (b"s", 1, 1, 1))))), "state"),
+    (_pickle(_dtype_ops("V4", (3, "|", None, None, None, 4, 1, 0))), "refusing numpy dtype 'V4'"),
+    (_pickle(_dtype_ops("U0", (3, "<", None, None, None, 0, 4, 8))), "refusing numpy dtype 'U0'"),
+    (_pickle(_dtype_ops("f8", (3, "|", None, None, None, -1, -1, 0))), "byte order"),
+    (_pickle(_dtype_ops("U2", (3, "<", None, None, None, 12, 4, 8))), "size 12"),
+    (_pickle(_dtype_ops("f8", (3, "<", ("f8", (2,)), None, None, -1, -1, 0))), "state"),
+    (b"\x80\x01N.", "protocol 2 to 5"),
+    (b"N.", "protocol 2 to 5"),
+    (b"\x80\x05N.N", "after the STOP"),
+    (b"\x80\x05N", "truncated"),
+    (b"\x80\x05\xffN.", "invalid opcode"),
+    (b"\x80\x05(I1\nI2\nP0\n.", "PERSID refused"),
+    (b"\x80\x05\x82\x01.", "EXT1 refused"),
+    (pickle.dumps(pickle.PickleBuffer(b"abc"), protocol=5, buffer_callback=lambda b: False), "NEXT_BUFFER"),
+])  # fmt: skip
+def test_malformed_numpy_state_and_streams_are_refused(data: bytes, match: str) -> None:
+    with pytest.raises(UnsafePickleError, match=match):
+        _load(data)
+
+
+def test_placements_no_swap_can_reach_are_refused() -> None:
+    cycle = ([], np.arange(3.0))
+    cycle[0].append(cycle)  # a tuple that holds an array and reaches itself
+    selfish = np.empty(1, dtype=object)
+    selfish[0] = selfish
+    for value, match in ((cycle, "cannot be swapped"), (selfish, "contains itself")):
+        with pytest.raises(UnsafePickleError, match=match):
+            _load(pickle.dumps(value, protocol=5))
+    with pytest.raises(ValueError, match="unhashable"):  # an array as a dict key
+        _load(_pickle(b"}", _frombuffer(b"\0" * 8, F8, (1,)), _p(1), b"s"))
+
+
+def test_arrays_inside_the_callers_stand_ins_are_swapped() -> None:
+    """Stand-ins as the readers use them: REDUCE arguments in __slots__, a NEWOBJ + BUILD __dict__, records that
+    are dict / list subclasses; the arrays in them are real arrays after the load."""
+    value = (_Slots(np.arange(2), [np.float32(1)]), _Attrs(np.arange(3.0)), _Record(a=np.int8(5)),
+             collections.OrderedDict(b=np.arange(2)))  # fmt: skip
+    allowed = {(c.__module__, c.__qualname__): c for c in (_Slots, _Attrs, _Record)}
+    allowed[("collections", "OrderedDict")] = collections.OrderedDict
+    for protocol in PROTOCOLS:
+        slots, attrs, record, ordered = _load(pickle.dumps(value, protocol=protocol), allowed)
+        _same(list(slots.args), [np.arange(2), [np.float32(1)]])
+        _same(attrs.__dict__, {"poses": np.arange(3.0)})
+        assert type(record) is _Record and type(record["a"]) is np.int8
+        assert type(ordered) is collections.OrderedDict and type(ordered["b"]) is np.ndarray
+
+
+class _Slots:
+    __slots__ = ("args",)
+
+    def __init__(self, *args) -> None:
+        self.args = args
+
+    def __reduce__(self):
+        return _Slots, self.args
+
+
+class _Attrs:
+    def __init__(self, poses) -> None:
+        self.poses = poses
+
+
+class _Record(dict):
+    __slots__ = ()
+    __setstate__ = dict.update
+
+
+# -- bounds -----------------------------------------------------------------------------------------------
+
+
+def test_the_array_budget_counts_every_array_built() -> None:
+    """`max_bytes` bounds the arrays too: memo references can make many arrays of one buffer or one list."""
+    call = _global("numpy.core.numeric", "_frombuffer") + b"(h\xc8" + F8 + _p((128,)) + _p("C") + b"tR"
+    buffers = _pickle(b"(", _bytearray(bytes(1024)), b"q\xc8", b"0", call * 64, b"l")  # 64 arrays of one KiB
+    with pytest.raises(UnsafePickleError, match="would hold more than 16384 bytes"):
+        _load(buffers, max_bytes=16384)
+    assert len(_load(buffers, max_bytes=1 << 17)) == 64
+    array = _reconstruct(_array_state((1000,), OBJ, b"h\xc9"))
+    objects = _pickle(b"(", _p([None] * 1000), b"q\xc9", b"0", array * 8, b"l")  # 8 arrays of 1000 pointers
+    with pytest.raises(UnsafePickleError, match="would hold more than 32768 bytes"):
+        _load(objects, max_bytes=32768)
+    assert [a.shape for a in _load(objects, max_bytes=1 << 17)] == [(1000,)] * 8
+    with pytest.raises(UnsafePickleError, match="more than the 100 allowed"):
+        _load(pickle.dumps(list(range(100)), protocol=5), max_bytes=100)
+
+
+def test_deep_nesting_is_refused() -> None:
+    deep = b"\x80\x05" + b"]" * 100_000 + b"a" * 99_999 + b"."  # 10**5 lists, each in the previous one
+    with pytest.raises(UnsafePickleError, match="deeper than 100 levels"):
+        _load(deep)
+    with pytest.raises(ValueError, match="RecursionError"):
+        _load(deep, max_depth=10**6)
+    tuples = b"\x80\x05" + b"(" * 5000 + b"t" * 5000 + b"."
+    with pytest.raises(UnsafePickleError, match="deeper than 20 levels"):
+        _load(tuples, max_depth=20)
+    assert _load(pickle.dumps([[[[np.arange(2)]]]], protocol=5), max_depth=4)[0][0][0][0].shape == (2,)
+
+
+@pytest.mark.parametrize("protocol", PROTOCOLS)
+def test_every_truncation_is_a_value_error(protocol: int) -> None:
+    data = pickle.dumps({"a": [np.arange(3.0), np.float32(1)], "b": _objects()[:3], "c": "text"}, protocol=protocol)
+    for n in range(len(data)):
+        with pytest.raises(ValueError):
+            _load(data[:n])
+
+
+# -- files ------------------------------------------------------------------------------------------------
+
+
+def test_files_plain_and_compressed(tmp_path: Path) -> None:
+    value = {"a": np.arange(1000.0), "b": ["x"] * 3}
+    raw = pickle.dumps(value, protocol=5)
+    for name, blob in {"plain": raw, "xz": lzma.compress(raw, preset=0), "gz": gzip.compress(raw),
+                       "bz2": bz2.compress(raw)}.items():  # fmt: skip
+        f = tmp_path / f"{name}.pkl"
+        f.write_bytes(blob)
+        _same(read_pickle_file(f, allowed={}, what="log", max_bytes=1 << 20), value)
+        with pytest.raises(UnsafePickleError, match="more than the 4000"):  # the content (or the file) past the cap
+            read_pickle_file(f, allowed={}, what="log", max_bytes=4000)
+        f.write_bytes(blob[: len(blob) // 2])
+        with pytest.raises(ValueError, match=f"{f} \\(log\\)"):
+            read_pickle_file(f, allowed={}, what="log", max_bytes=1 << 20)
+    for name, pack in {"xz": lzma.compress, "gz": gzip.compress, "bz2": bz2.compress}.items():
+        f = tmp_path / f"zeros.{name}"
+        f.write_bytes(pack(b"\0" * (3 << 20)))
+        with pytest.raises(UnsafePickleError, match="decompresses to more than the 1048576 bytes"):
+            read_pickle_file(f, allowed={}, what="log", max_bytes=1 << 20)
+        f.write_bytes(pack(raw)[:12] + b"\xff" * 64)
+        with pytest.raises(ValueError):
+            read_pickle_file(f, allowed={}, what="log", max_bytes=1 << 20)
+    with pytest.raises(FileNotFoundError):  # not a property of the bytes: the caller reports it
+        read_pickle_file(tmp_path / "missing.pkl", allowed={}, what="log", max_bytes=1 << 20)
+
+
+# -- the official metric caches ---------------------------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def cache_reader():
+    """Today's metric-cache reader, `mojito.scoring.cache`. Where the C++ extension is not built it is imported
+    over a placeholder `mojito._core` (the reader never calls it), and every module that import added is
+    removed again afterwards."""
+    before = set(sys.modules)
+    try:
+        import mojito._core  # noqa: F401
+    except ImportError:
+        sys.modules["mojito._core"] = types.ModuleType("mojito._core")
+    from mojito.scoring import cache
+
+    yield cache
+    for name in set(sys.modules) - before:
+        del sys.modules[name]
+
+
+def cache_allowed(cache) -> dict:
+    """What scoring/cache.py allows today, numpy aside: its stand-ins for the nuPlan / NAVSIM classes, the WKB
+    parser for shapely and a str for pathlib (the very objects its own unpickler uses)."""
+    cache._init_unpickler()
+    return {k: v for k, v in cache._CacheUnpickler._classes.items() if not k[0].startswith("numpy")}
+
+
+def _same_cache(mine, ref, cache) -> None:
+    """This module's object graph equals today's reader's, whose numpy arrays are lazy or list stand-ins."""
+    if isinstance(ref, (cache._LazyArray, cache._ReconstructedArray)):
+        assert type(mine) is np.ndarray
+        if isinstance(ref, cache._ReconstructedArray) and isinstance(ref._value, list):
+            assert mine.dtype == object and mine.shape == (len(ref._value),)
+            for a, b in zip(mine, ref._value):
+                _same_cache(a, b, cache)
+            return
+        ref = np.asarray(ref)
+        assert (mine.dtype.str, mine.shape, mine.tobytes()) == (ref.dtype.str, ref.shape, ref.tobytes())
+        return
+    assert type(mine) is type(ref), (type(mine), type(ref))
+    if isinstance(ref, dict):
+        assert list(mine) == list(ref)
+        for k in ref:
+            _same_cache(mine[k], ref[k], cache)
+    elif isinstance(ref, (list, tuple)):
+        assert len(mine) == len(ref)
+        for a, b in zip(mine, ref):
+            _same_cache(a, b, cache)
+    elif isinstance(ref, cache._Reduced):
+        _same_cache(mine._args, ref._args, cache)
+    elif isinstance(ref, np.generic):
+        assert mine.dtype == ref.dtype and mine.tobytes() == ref.tobytes()
+    else:
+        assert mine == ref or (mine != mine and ref != ref)  # (NaN)
+
+
+def _same_scene(mine, ref) -> None:
+    import dataclasses
+
+    if dataclasses.is_dataclass(ref):
+        for f in dataclasses.fields(ref):
+            _same_scene(getattr(mine, f.name), getattr(ref, f.name))
+    elif isinstance(ref, np.ndarray):
+        assert (mine.dtype, mine.shape, mine.tobytes()) == (ref.dtype, ref.shape, ref.tobytes())
+    else:
+        assert mine == ref
+
+
+def test_official_caches_load_as_today(shared: Path, cache_reader) -> None:
+    """Every official cache: the same object graph as today's reader (arrays bit for bit), and the same scene."""
+    cache, allowed = cache_reader, cache_allowed(cache_reader)
+    files = sorted((shared / "navsim_vectors").glob("v[12]/*.pkl"))
+    assert len(files) == 96
+    for f in files:
+        mine = read_pickle_file(f, allowed=allowed, what="NAVSIM metric cache", max_bytes=64 << 20)
+        _same_cache(mine, cache._unpickle(lzma.decompress(f.read_bytes())), cache)
+        _no_stubs(mine)
+        _same_scene(cache._scene_from_cache(mine, str(f)), cache.load_metric_cache(f))
+
+
+_FLIPS = """
+import json, lzma, random, resource, sys, types
+resource.setrlimit(resource.RLIMIT_AS, (3 << 30, 3 << 30))
+try:
+    import mojito._core
+except ImportError:
+    sys.modules["mojito._core"] = types.ModuleType("mojito._core")
+from mojito.scoring import cache
+from mojito._pickle import loads, read_pickle_file
+cache._init_unpickler()
+allowed = {k: v for k, v in cache._CacheUnpickler._classes.items() if not k[0].startswith("numpy")}
+path, tmp = sys.argv[1], sys.argv[2]
+packed = open(path, "rb").read()
+raw = lzma.decompress(packed)
+rng, outcomes = random.Random(20261218), {}
+for i in range(360):
+    blob, where = bytearray(raw if i < 300 else packed), None
+    for _ in range(1 + i % 3):
+        p = rng.randrange(2, len(blob))
+        blob[p] ^= rng.randrange(1, 256)
+    try:
+        if i < 300:
+            loads(bytes(blob), allowed=allowed, what="flipped", max_bytes=64 << 20)
+        else:
+            open(tmp, "wb").write(blob)
+            read_pickle_file(tmp, allowed=allowed, what="flipped", max_bytes=64 << 20)
+        kind = "ok"
+    except ValueError:
+        kind = "ValueError"
+    except Exception as err:
+        kind = type(err).__name__
+    outcomes[kind] = outcomes.get(kind, 0) + 1
+print(json.dumps(outcomes))
+"""
+
+
+def test_bit_flips_of_a_cache_are_loaded_or_value_errors(shared: Path, tmp_path: Path) -> None:
+    """360 seeded flips (1-3 bytes) of a real cache, 300 in the pickle and 60 in its xz stream, in a limited
+    process: each loads or is a ValueError (no other exception, no crash)."""
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(Path(P.__file__).parents[1]),
+                                                        os.environ.get("PYTHONPATH", "")])}  # fmt: skip
+    cache_file = shared / "navsim_vectors" / "v2" / "vis_001.pkl"
+    proc = subprocess.run([sys.executable, "-c", _FLIPS, str(cache_file), str(tmp_path / "f.pkl")],
+                          capture_output=True, timeout=120, env=env)  # fmt: skip
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    outcomes = json.loads(proc.stdout)
+    assert set(outcomes) <= {"ok", "ValueError"} and sum(outcomes.values()) == 360, outcomes
+    assert outcomes.get("ValueError", 0) > 100  # the flips did reach the checks
+
+
+def test_error_types() -> None:
+    assert issubclass(UnsafePickleError, ValueError) and issubclass(UnsafePickleError, pickle.UnpicklingError)
+    with pytest.raises(ValueError, match="malformed pickle") as info:  # the machine's own error, chained
+        _load(b"\x80\x05h\x07.")
+    assert info.value.__cause__ is not None and not isinstance(info.value, UnsafePickleError)
