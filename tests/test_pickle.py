@@ -363,6 +363,28 @@ def test_arrays_inside_the_callers_stand_ins_are_swapped() -> None:
         assert type(ordered) is collections.OrderedDict and type(ordered["b"]) is np.ndarray
 
 
+def test_a_pickle_cannot_change_an_allowed_class_or_function_for_later_loads() -> None:
+    """BUILD aimed at a global sets its attributes (today's cache reader keeps a `SemanticMapLayer.value` so set
+    for every later file): refused, and put back."""
+    allowed = {(c.__module__, c.__qualname__): c for c in (_Slots, _Attrs)}
+    allowed[("helpers", "parse")] = _parse
+    cls = _global(_Slots.__module__, "_Slots")
+    attacks = [cls + _p((None, {"value": 5})) + b"b", cls + _p((None, {"__name__": "Other"})) + b"b",
+               _global("helpers", "parse") + _p({"x": 1}) + b"b",
+               _global("helpers", "parse") + _p((None, {"__defaults__": (1,)})) + b"b",
+               _global("numpy.core.multiarray", "scalar") + _p({"x": 1}) + b"b"]  # fmt: skip
+    for attack in attacks:
+        with pytest.raises(UnsafePickleError, match="sets attributes of .* \\(restored\\)"):
+            _load(_pickle(attack, b"0", cls, _p((7,)), b"R"), allowed)
+    assert "value" not in vars(_Slots) and _Slots.__name__ == "_Slots" and _parse.__dict__ == {}
+    assert _parse.__defaults__ is None and P._Loader.scalar.__dict__ == {}
+    assert _load(_pickle(cls, _p((7,)), b"R"), allowed).args == (7,)
+
+
+def _parse(data: bytes) -> bytes:
+    return data
+
+
 class _Slots:
     __slots__ = ("args",)
 

@@ -30,6 +30,7 @@ import math
 import pickle
 import pickletools
 import sys
+import types
 import zlib
 from collections.abc import Mapping
 from pathlib import Path
@@ -410,13 +411,22 @@ def loads(data: bytes, *, allowed: Mapping[tuple[str, str], Any], what: str, max
     UnsafePickleError for what is refused, ValueError for any other failure; messages start with `what`."""
     loader = _Loader(max_bytes, max_depth)
     table = loader.table(allowed)
+    # a pickle can BUILD a global it names: setting attributes of a caller's class (say a stand-in's `value`)
+    # for every later load of the process. What BUILD could change is compared after the load and restored.
+    guarded = {id(g): g for v in table.values() for g in (getattr(v, "__func__", v),)
+               if isinstance(g, (type, types.FunctionType))}  # fmt: skip
+    before = [(g, _attributes(g)) for g in guarded.values()]
     was_enabled = gc.isenabled()
     gc.disable()  # every object made survives: the collector's passes meanwhile would find nothing to free
     try:
         if len(data) > max_bytes:
             raise UnsafePickleError(f"{len(data)} bytes, more than the {max_bytes} allowed")
         _scan(data)
-        return loader.load(data, table)
+        result = loader.load(data, table)
+        changed = [g.__qualname__ for g, attributes in before if _attributes(g) != attributes]
+        if changed:
+            raise UnsafePickleError(f"the pickle sets attributes of {changed[0]} (restored)")
+        return result
     except UnsafePickleError as err:
         raise UnsafePickleError(f"{what}: {err}") from None
     except Exception as err:  # whatever a malformed program makes the machine raise is the input's fault
@@ -424,8 +434,30 @@ def loads(data: bytes, *, allowed: Mapping[tuple[str, str], Any], what: str, max
     finally:
         loader.stubs.clear()
         loader.seen.clear()
+        for g, attributes in before:
+            if _attributes(g) != attributes:
+                _restore(g, attributes)
         if was_enabled:
             gc.enable()
+
+
+def _attributes(g: type | types.FunctionType) -> tuple:
+    """What a BUILD opcode aimed at an allowed class or function can change."""
+    last = g.__bases__ if isinstance(g, type) else (g.__defaults__, g.__kwdefaults__)
+    return dict(vars(g)), g.__name__, g.__qualname__, last
+
+
+def _restore(g: Any, attributes: tuple) -> None:
+    names, g.__name__, g.__qualname__, last = attributes
+    for k in set(vars(g)) - set(names):
+        delattr(g, k)
+    for k, v in names.items():
+        if vars(g).get(k, _BUSY) is not v:
+            setattr(g, k, v)
+    if isinstance(g, type) and g.__bases__ != last:
+        g.__bases__ = last
+    elif not isinstance(g, type):
+        g.__defaults__, g.__kwdefaults__ = last
 
 
 _COMPRESSED = {b"\xfd7zXZ\x00": lzma.LZMAFile, b"\x1f\x8b": lambda f: gzip.GzipFile(fileobj=f), b"BZh": bz2.BZ2File}
