@@ -1,21 +1,19 @@
 """Memory-safe restricted unpickling for every pickle mojito reads: NAVSIM metric caches, NAVSIM / OpenScene
-log pickles and NAVSIM submission pickles.
+logs, NAVSIM submissions.
 
 A pickle is a program, and an allow-list of globals is not enough when an allowed class trusts its state:
 numpy's `dtype.__setstate__`, `ndarray.__setstate__`, `scalar` and `_frombuffer` take flags, shapes and sizes
-from the stream (an object dtype over 8 stream bytes makes numpy read a `PyObject*` from them). So numpy never
-sees pickle-supplied state here. numpy's pickle globals (numpy 1 `numpy.core.*` and numpy 2 `numpy._core.*`
-paths, `numpy.dtype`, `numpy.ndarray`) map to this module's builders, which check the state from primitives (a
-dtype from a closed set of descr strings, the shape, the byte count, the order) and build each array with
-`np.frombuffer(...).reshape(...).copy()`. While the pickle runs it only ever holds inert stubs, so no BUILD
-opcode can reach a numpy `__setstate__`; afterwards one pass over the result swaps each stub for its array,
-scalar or dtype and refuses a stub that never got its state.
+from the stream (an object dtype over 8 stream bytes makes numpy read a `PyObject*` from them). Here numpy's
+pickle globals (numpy 1 `numpy.core.*` and numpy 2 `numpy._core.*` paths, `numpy.dtype`, `numpy.ndarray`) map
+to this module's builders, which check the state from primitives (a dtype from a closed set of descr strings,
+the shape, the byte count, the order) and build each array with `np.frombuffer(...).reshape(...).copy()`.
+While the pickle runs it holds inert stubs only, so no BUILD opcode reaches a numpy `__setstate__`; then one
+pass over the result swaps each stub for its array, scalar or dtype and refuses one that never got its state.
 
-Bounds, checked before the allocation they guard: the input size (for files, the decompressed size too), the
-bytes of all arrays one load builds, the nesting depth, and the memo indices (CPython's C unpickler, before
-gh-115952, zero-fills a memo table sized by the largest PUT index: 7 bytes can ask for gigabytes). Every
-failure is a ValueError: `UnsafePickleError` for what these checks refuse, a chained ValueError for anything
-else a malformed stream raises.
+Bounds, checked before what they guard is allocated: the input (and decompressed) size, the bytes of all
+arrays one load builds, the nesting depth, the memo indices (CPython's C unpickler, before gh-115952,
+zero-fills a memo table sized by the largest PUT index: 7 bytes can ask for gigabytes). Every failure is a
+ValueError: `UnsafePickleError` for what these checks refuse, a chained ValueError for the rest.
 """
 
 from __future__ import annotations
@@ -42,15 +40,15 @@ __all__ = ["MAX_DEPTH", "UnsafePickleError", "loads", "read_pickle_file"]
 
 MAX_DEPTH = 100  # containers within containers (an official metric cache: 10)
 _MAX_NDIM = 32  # numpy 1's limit
-_MAX_STR = 1 << 20  # characters of one 'U' element, bytes of one 'S' element
+_MAX_STR = 1 << 20  # characters of a 'U' element, bytes of an 'S' element
 _NUMERIC = frozenset("b1 i1 i2 i4 i8 u1 u2 u4 u8 f2 f4 f8 c8 c16".split())
 _LEAVES = frozenset((str, bytes, bytearray, int, float, complex, bool, type(None)))
 _BUSY = object()  # a stub being resolved; a slot without a value
 
 
 class UnsafePickleError(pickle.UnpicklingError, ValueError):
-    """A pickle this module refuses: a global outside the allow-list, numpy state failing its checks, a
-    malformed opcode stream, or an input past a bound."""
+    """A pickle refused here: a global outside the allow-list, numpy state failing its checks, a malformed
+    opcode stream, an input past a bound."""
 
 
 def _show(x: Any) -> str:
@@ -62,8 +60,8 @@ def _show(x: Any) -> str:
 
 
 def _dtype(descr: str, order: Any, elsize: Any) -> np.dtype:
-    """The dtype that numpy's `dtype.__reduce__` describes by descr, byte order and elsize, from a closed set:
-    bool, (u)int8-64, float16-64, complex64/128, fixed-length str and bytes, object."""
+    """The dtype numpy's `dtype.__reduce__` describes by descr, byte order and elsize, from a closed set: bool,
+    (u)int8-64, float16-64, complex64/128, fixed-length str and bytes, object."""
     n = descr[1:]
     if descr in _NUMERIC or descr == "O8":
         want = -1
@@ -95,12 +93,9 @@ class _Stub:
             raise UnsafePickleError("a numpy dtype or array never got its BUILD state")
         return self.value
 
-    def release(self) -> None:
-        """Drops the references this stub holds (before the references to the stubs are counted)."""
-
 
 class _DTypeStub(_Stub):
-    """`numpy.dtype(descr, align, copy)`: the dtype is known at BUILD `(3, order, None, None, None, elsize, ...)`."""
+    """`numpy.dtype(descr, align, copy)`, known at its BUILD `(3, order, None, None, None, elsize, ...)`."""
 
     __slots__ = ("descr",)
 
@@ -118,17 +113,15 @@ class _DTypeStub(_Stub):
 
 
 class _ArrayStub(_Stub):
-    """`_reconstruct(ndarray, ...)` + BUILD `(1, shape, dtype, fortran, data)`. A numeric array is built at BUILD;
-    an object array keeps its objects until the load is over (they may be stubs)."""
+    """`_reconstruct(ndarray, ...)` + BUILD `(1, shape, dtype, fortran, data)`: a numeric array is built at BUILD,
+    an object array once the load is over (its objects may be stubs)."""
 
-    __slots__ = ("loader", "objects", "shape", "fortran")
+    __slots__ = ("loader", "objects")
 
     def __init__(self, loader: _Loader) -> None:
         super().__init__()
         self.loader: _Loader | None = loader
-        self.objects: tuple | None = None
-        self.shape: tuple[int, ...] = ()
-        self.fortran = False
+        self.objects: tuple | None = None  # (objects, shape, fortran)
 
     def __setstate__(self, state: Any) -> None:
         if self.value is not None or self.objects is not None or self.loader is None:
@@ -139,7 +132,7 @@ class _ArrayStub(_Stub):
         dt = _built_dtype(dtype)
         if type(fortran) is not bool:
             raise UnsafePickleError(f"numpy array state has the Fortran flag {_show(fortran)}")
-        if not dt.hasobject:  # native byte order, as numpy's own __setstate__ makes it
+        if not dt.hasobject:  # in native byte order, as numpy's own __setstate__ makes it
             self.value = self.loader.array(data, dt, shape, fortran).astype(dt.newbyteorder("="), copy=False)
             return
         count = self.loader.count(shape)
@@ -147,17 +140,19 @@ class _ArrayStub(_Stub):
             raise UnsafePickleError(f"an object array state does not hold one object per element (shape "
                                     f"{_show(shape)}, {_show(data)})")  # fmt: skip
         self.loader.charge(8 * count)  # a pointer per element
-        self.objects, self.shape, self.fortran = tuple(data), shape, fortran  # (a copy: the list may change)
+        self.objects = (tuple(data), shape, fortran)  # (a copy: later opcodes may change the list)
 
     def result(self, loader: _Loader, depth: int) -> Any:
         if self.objects is None:
             return super().result(loader, depth)
-        objects = (v if type(v) in _LEAVES else loader.swap(v, depth + 1) for v in self.objects)  # in C order
-        flat = np.fromiter(objects, dtype=object, count=len(self.objects))
-        self.value, self.objects = flat.reshape(self.shape).copy(order="F" if self.fortran else "C"), None
+        objects, shape, fortran = self.objects
+        items = (v if type(v) in _LEAVES else loader.swap(v, depth + 1) for v in objects)  # in C order
+        flat = np.fromiter(items, dtype=object, count=len(objects))
+        self.value, self.objects = flat.reshape(shape).copy(order="F" if fortran else "C"), None
         return self.value
 
     def release(self) -> None:
+        """Drops what this stub refers to (before the references to the stubs are counted)."""
         self.loader = self.objects = None
 
 
@@ -168,22 +163,17 @@ def _built_dtype(x: Any) -> np.dtype:
 
 
 def _ndarray(*args: Any) -> NoReturn:
-    """`numpy.ndarray`: an argument of `_reconstruct` only (numpy never pickles a call to it)."""
+    """`numpy.ndarray`: only ever an argument of `_reconstruct` (numpy never pickles a call to it)."""
     raise UnsafePickleError("refusing to call numpy.ndarray (numpy pickles arrays through _reconstruct)")
 
 
-def _latin1(text: Any, encoding: Any) -> bytes:
-    """`_codecs.encode(text, 'latin1')`: how protocol 2 spells bytes (numpy's array data among them)."""
-    if type(text) is not str or encoding not in ("latin1", "latin-1"):
-        raise UnsafePickleError("_codecs.encode is allowed only as (str, 'latin1')")
-    return text.encode("latin-1")
-
-
-def _empty_bytes(*args: Any) -> bytes:
-    """`builtins.bytes()`: how protocol 2 spells b''."""
-    if args:
-        raise UnsafePickleError("builtins.bytes is allowed only without arguments")
-    return b""
+def _bytes(*args: Any) -> bytes:
+    """`_codecs.encode(text, 'latin1')` and `builtins.bytes()`: how protocol 2 spells bytes."""
+    if not args:
+        return b""
+    if len(args) != 2 or type(args[0]) is not str or args[1] not in ("latin1", "latin-1"):
+        raise UnsafePickleError("_codecs.encode and bytes are allowed only as (str, 'latin1') and ()")
+    return args[0].encode("latin-1")
 
 
 class _Unpickler(pickle.Unpickler):
@@ -200,24 +190,25 @@ class _Unpickler(pickle.Unpickler):
 
 
 class _Loader:
-    """One load: the numpy builders, with this load's array budget; the stubs they made; the swap pass."""
+    """One load: the numpy builders with this load's array budget, the stubs they made, the swap pass."""
 
     def __init__(self, limit: int, max_depth: int) -> None:
         self.limit, self.left, self.max_depth = limit, limit, max_depth
-        self.stubs: list[_Stub] = []
+        self.stubs: list[_Stub] = []  # those of dtypes, scalars and _frombuffer arrays
+        self.arrays: list[_ArrayStub] = []  # those of _reconstruct arrays (which refer to others)
         self.seen: dict[int, Any] = {}  # id of each object swapped -> its result
+        self.layouts: dict[type, tuple[tuple[str, ...], bool]] = {}  # of the allowed classes
 
     def table(self, allowed: Mapping[tuple[str, str], Any]) -> dict[tuple[str, str], Any]:
         """`allowed` plus this load's numpy builders (and protocol 2's spelling of bytes)."""
-        own: dict[tuple[str, str], Any] = {("numpy", "dtype"): self.dtype, ("numpy", "ndarray"): _ndarray,
-                                           ("_codecs", "encode"): _latin1, ("builtins", "bytes"): _empty_bytes,
-                                           ("__builtin__", "bytes"): _empty_bytes}  # fmt: skip
+        own = {("numpy", "dtype"): self.dtype, ("numpy", "ndarray"): _ndarray, ("_codecs", "encode"): _bytes,
+               ("builtins", "bytes"): _bytes, ("__builtin__", "bytes"): _bytes}  # fmt: skip
         for core in ("numpy.core", "numpy._core"):
-            own[(f"{core}.multiarray", "_reconstruct")] = self.reconstruct
-            own[(f"{core}.multiarray", "scalar")] = self.scalar
-            own[(f"{core}.numeric", "_frombuffer")] = self.frombuffer
+            own.update({(f"{core}.multiarray", "_reconstruct"): self.reconstruct, (f"{core}.multiarray", "scalar"):
+                        self.scalar, (f"{core}.numeric", "_frombuffer"): self.frombuffer})  # fmt: skip
         if own.keys() & allowed.keys():
             raise TypeError(f"allowed names globals this module builds: {sorted(own.keys() & allowed.keys())}")
+        self.layouts = {t: _layout(t) for t in allowed.values() if isinstance(t, type)}
         return {**allowed, **own}
 
     def load(self, data: bytes, table: Mapping[tuple[str, str], Any]) -> Any:
@@ -226,12 +217,13 @@ class _Loader:
         del unpickler  # its memo holds every object
         result = result if type(result) in _LEAVES else self.swap(result, 0)
         self.seen.clear()
-        for i in range(len(self.stubs)):  # (indices: a loop variable would be one more reference)
-            self.stubs[i].release()
-        for i in range(len(self.stubs)):  # a stub still referenced beyond the list sits where no swap reaches
-            if sys.getrefcount(self.stubs[i]) > 2:
-                raise UnsafePickleError("a numpy object is held where it cannot be swapped in (a recursive tuple, "
-                                        "a dict key, a set or an opaque object)")  # fmt: skip
+        for i in range(len(self.arrays)):  # (indices: a loop variable would be one more reference)
+            self.arrays[i].release()
+        for stubs in (self.stubs, self.arrays):  # a stub referenced beyond its list sits where no swap reaches
+            for i in range(len(stubs)):
+                if sys.getrefcount(stubs[i]) > 2:
+                        raise UnsafePickleError("a numpy object is held where it cannot be swapped in (a recursive "
+                                            "tuple, a dict key, a set, an opaque object)")  # fmt: skip
         return result
 
     def charge(self, nbytes: int) -> None:
@@ -266,14 +258,21 @@ class _Loader:
     def reconstruct(self, cls: Any, *args: Any) -> _Stub:
         if cls is not _ndarray:
             raise UnsafePickleError(f"numpy _reconstruct of {_show(cls)}, not of numpy.ndarray")
-        return self.stub(_ArrayStub(self))
+        stub = _ArrayStub(self)
+        self.arrays.append(stub)
+        return stub
 
-    def scalar(self, dtype: Any, *args: Any) -> _Stub:
-        dt = _built_dtype(dtype)
-        if dt.hasobject or len(args) != 1 or type(args[0]) is not bytes or len(args[0]) != dt.itemsize:
+    def scalar(self, dtype: Any, *args: Any) -> _Stub:  # (inlined checks: a cache holds a thousand scalars)
+        dt = dtype.value if type(dtype) is _DTypeStub else _built_dtype(dtype)
+        if dt is None or dt.hasobject or len(args) != 1 or type(args[0]) is not bytes or len(args[0]) != dt.itemsize:
+            dt = _built_dtype(dtype)
             raise UnsafePickleError(f"numpy scalar of dtype {dt} from {_show(args)}, not {dt.itemsize} bytes")
-        self.charge(dt.itemsize)
-        return self.stub(_Stub(np.frombuffer(args[0], dt)[0]))
+        self.left -= dt.itemsize
+        if self.left < 0:
+            self.charge(0)
+        stub = _Stub(np.frombuffer(args[0], dt)[0])
+        self.stubs.append(stub)
+        return stub
 
     def frombuffer(self, buf: Any, dtype: Any, shape: Any, order: Any) -> _Stub:
         """numpy's array under protocol 5: `_frombuffer(buffer, dtype, shape, order)`, the buffer in-band."""
@@ -284,10 +283,11 @@ class _Loader:
         return self.stub(_Stub(self.array(data, dt, shape, order == "F")))
 
     def swap(self, obj: Any, depth: int) -> Any:
-        """`obj` (not a leaf) with each stub in it swapped for its value: lists, dicts and a caller's classes
-        (their __slots__ and __dict__) in place, tuples rebuilt. A stub anywhere else (a dict key, a set, a
-        tuple subclass: none are numpy's) stays, and is refused by its reference count. Of the objects
-        visited only old tuples are freed meanwhile, and only new objects, never visited, can take their ids."""
+        """`obj` (no leaf) with each stub in it swapped for its value: lists, dicts and instances of the allowed
+        classes (their slots and __dict__) in place, tuples rebuilt. A stub anywhere else (a dict key, a set, a
+        tuple subclass, another object: numpy puts none there) stays, and its reference count refuses it. Of
+        the objects visited only old tuples are freed meanwhile, and only new objects (never visited) can take
+        their ids."""
         done = self.seen.get(id(obj))
         if done is not None:
             if done is _BUSY:
@@ -297,26 +297,26 @@ class _Loader:
             raise UnsafePickleError(f"containers nest deeper than {self.max_depth} levels")
         t = type(obj)
         self.seen[id(obj)] = obj  # a cycle back to a tuple being rebuilt finds the old one (refused later)
-        if isinstance(obj, dict):
-            self.swap_values(obj, obj.items(), depth)
-        elif isinstance(obj, list):
-            self.swap_values(obj, enumerate(obj), depth)
-        elif isinstance(obj, _Stub):
-            self.seen[id(obj)] = _BUSY
-            self.seen[id(obj)] = obj = obj.result(self, depth)
-            return obj
-        elif t is tuple:
+        if t is tuple:
             items = list(obj)
             if self.swap_values(items, enumerate(items), depth):
                 self.seen[id(obj)] = obj = tuple(items)
             return obj
-        if t is not dict and t is not list:
-            slots, has_dict = _layout(t)
-            for name in slots:
+        if isinstance(obj, _Stub):
+            self.seen[id(obj)] = _BUSY
+            self.seen[id(obj)] = obj = obj.result(self, depth)
+            return obj
+        if isinstance(obj, dict):
+            self.swap_values(obj, obj.items(), depth)
+        elif isinstance(obj, list):
+            self.swap_values(obj, enumerate(obj), depth)
+        layout = self.layouts.get(t)
+        if layout is not None:
+            for name in layout[0]:
                 v = getattr(obj, name, _BUSY)
                 if v is not _BUSY and type(v) not in _LEAVES and (w := self.swap(v, depth + 1)) is not v:
                     setattr(obj, name, w)
-            if has_dict and type(obj.__dict__) is dict:
+            if layout[1] and type(obj.__dict__) is dict:
                 self.swap_values(obj.__dict__, obj.__dict__.items(), depth)
         return obj
 
@@ -334,19 +334,16 @@ class _Loader:
 
 @functools.cache
 def _layout(t: type) -> tuple[tuple[str, ...], bool]:
-    """The slot names of a caller's class, and whether its instances have a __dict__."""
-    names: list[str] = []
-    for cls in t.__mro__:
-        slots = cls.__dict__.get("__slots__", ())
-        names += [n for n in ((slots,) if isinstance(slots, str) else slots) if n not in ("__dict__", "__weakref__")]
-    return tuple(names), t.__dictoffset__ != 0
+    """The slots an allowed class really has (its member descriptors), and whether it has a __dict__."""
+    slots = (n for c in t.__mro__ for n, d in vars(c).items() if type(d) is types.MemberDescriptorType)
+    return tuple(slots), t.__dictoffset__ != 0
 
 
 @functools.cache
-def _opcodes() -> tuple[bytes, dict[int, int], dict[int, str]]:
+def _opcodes() -> tuple[bytes, frozenset[int], dict[int, int], dict[int, str]]:
     """From pickletools' table: the size (opcode + argument) of each opcode with a fixed-size argument, else 0;
-    the argument of the others (k > 0: a k-byte length, then data; -1 / -2: one / two lines; -3 LONG_BINPUT;
-    -4 PUT; -5 STOP); the names of the opcodes refused outright."""
+    the opcodes with a 1-byte length; the argument of the others (k > 0: a k-byte length, then data; -1 / -2:
+    one / two lines; -3 LONG_BINPUT, -4 PUT, -5 STOP); the names of the opcodes refused outright."""
     fixed, special, refused = bytearray(256), {}, {}
     lengths = {pickletools.TAKEN_FROM_ARGUMENT1: 1, pickletools.TAKEN_FROM_ARGUMENT4: 4,
                pickletools.TAKEN_FROM_ARGUMENT4U: 4, pickletools.TAKEN_FROM_ARGUMENT8U: 8}  # fmt: skip
@@ -362,57 +359,84 @@ def _opcodes() -> tuple[bytes, dict[int, int], dict[int, str]]:
             special[code] = -2 if arg.name == "stringnl_noescape_pair" else -1
         else:
             special[code] = lengths[arg.n]
-    return bytes(fixed), special, refused
+    return bytes(fixed), frozenset(c for c, k in special.items() if k == 1), special, refused
 
 
 def _scan(data: bytes) -> None:
     """Walks the opcodes once, before the unpickler runs them: protocol 2 to 5, known opcodes, no out-of-band
-    buffer, persistent id or extension code, STOP last, and no memo index beyond its own offset."""
+    buffer, persistent id or extension code, STOP last, no memo index beyond its own offset. (The costliest
+    step of a load, about 1,000 CPU instructions an opcode: the loop is kept tight.)"""
     if len(data) < 3 or data[0] != 0x80 or not 2 <= data[1] <= 5:
         raise UnsafePickleError("not a pickle of protocol 2 to 5")
-    fixed, special, refused = _opcodes()
-    i, n = 2, len(data)
-    while i < n:
-        k = fixed[data[i]]
-        if k:
-            i += k
-            continue
-        kind = special.get(data[i])
-        if kind is None:
-            raise UnsafePickleError(f"opcode {refused[data[i]]} refused" if data[i] in refused else
-                                    f"invalid opcode {data[i]:#04x} at byte {i}")  # fmt: skip
-        if kind > 0:
-            i += 1 + kind + int.from_bytes(data[i + 1 : i + 1 + kind], "little")
-        elif kind == -3:
-            if int.from_bytes(data[i + 1 : i + 5], "little") > i:
-                raise UnsafePickleError(f"LONG_BINPUT at byte {i} names a memo index past its offset")
-            i += 5
-        elif kind == -5:
-            if i + 1 != n:
-                raise UnsafePickleError(f"{n - i - 1} bytes after the STOP opcode")
-            return
-        else:
-            end = data.find(b"\n", i + 1)
-            end = data.find(b"\n", end + 1) if kind == -2 and end > 0 else end
-            if end < 0:
-                break
-            if kind == -4 and not (data[i + 1 : end].isdigit() and int(data[i + 1 : end]) <= i):
-                raise UnsafePickleError(f"PUT at byte {i} names a memo index past its offset")
-            i = end + 1
+    fixed, short, special, refused = _opcodes()
+    i = 2
+    try:
+        while True:  # (no bounds test: reading past the end raises IndexError, a truncated stream)
+            k = fixed[data[i]]
+            if k:
+                i += k
+                continue
+            op = data[i]
+            if op in short:
+                i += 2 + data[i + 1]
+                continue
+            kind = special.get(op)
+            if kind is None:
+                raise UnsafePickleError(f"opcode {refused[op]} refused" if op in refused else
+                                        f"invalid opcode {op:#04x} at byte {i}")  # fmt: skip
+            if kind > 0:
+                i += 1 + kind + int.from_bytes(data[i + 1 : i + 1 + kind], "little")
+            elif kind == -3:
+                if int.from_bytes(data[i + 1 : i + 5], "little") > i:
+                    raise UnsafePickleError(f"LONG_BINPUT at byte {i} names a memo index past its offset")
+                i += 5
+            elif kind == -5:
+                if i + 1 != len(data):
+                    raise UnsafePickleError(f"{len(data) - i - 1} bytes after the STOP opcode")
+                return
+            else:
+                end = data.find(b"\n", i + 1)
+                end = data.find(b"\n", end + 1) if kind == -2 and end > 0 else end
+                if end < 0:
+                    break
+                if kind == -4 and not (data[i + 1 : end].isdigit() and int(data[i + 1 : end]) <= i):
+                    raise UnsafePickleError(f"PUT at byte {i} names a memo index past its offset")
+                i = end + 1
+    except IndexError:
+        pass
     raise UnsafePickleError("truncated (no STOP opcode)")
+
+
+def _attributes(g: Any) -> tuple:
+    """What a BUILD opcode aimed at an allowed class or function can change."""
+    last = g.__bases__ if isinstance(g, type) else (g.__defaults__, g.__kwdefaults__)
+    return dict(vars(g)), g.__name__, g.__qualname__, last
+
+
+def _restore(g: Any, attributes: tuple) -> None:
+    names, g.__name__, g.__qualname__, last = attributes
+    for k in set(vars(g)) - set(names):
+        delattr(g, k)
+    for k, v in names.items():
+        if vars(g).get(k, _BUSY) is not v:
+            setattr(g, k, v)
+    if not isinstance(g, type):
+        g.__defaults__, g.__kwdefaults__ = last
+    elif g.__bases__ != last:
+        g.__bases__ = last
 
 
 def loads(data: bytes, *, allowed: Mapping[tuple[str, str], Any], what: str, max_bytes: int,
           max_depth: int = MAX_DEPTH) -> Any:  # fmt: skip
-    """Unpickles `data` (protocol 2 to 5), constructing only numpy arrays, scalars and dtypes (built here) and
-    the globals in `allowed`: (module, name) -> the callable or class to use for it, e.g. an inert stand-in.
+    """Unpickles `data` (protocol 2 to 5), constructing numpy arrays, scalars and dtypes (built here) and the
+    globals in `allowed` only: (module, name) -> the class or callable to use for it, e.g. an inert stand-in.
 
-    `max_bytes` bounds len(data) and also the bytes of all the arrays built (an object element counts 8). Raises
+    `max_bytes` bounds len(data) and the bytes of all the arrays built (an object element counts 8). Raises
     UnsafePickleError for what is refused, ValueError for any other failure; messages start with `what`."""
     loader = _Loader(max_bytes, max_depth)
     table = loader.table(allowed)
-    # a pickle can BUILD a global it names: setting attributes of a caller's class (say a stand-in's `value`)
-    # for every later load of the process. What BUILD could change is compared after the load and restored.
+    # A pickle can BUILD a global it names, setting attributes of a caller's class (a stand-in's `value`, say)
+    # for every later load in the process: what BUILD can change is compared after the load, and restored.
     guarded = {id(g): g for v in table.values() for g in (getattr(v, "__func__", v),)
                if isinstance(g, (type, types.FunctionType))}  # fmt: skip
     before = [(g, _attributes(g)) for g in guarded.values()]
@@ -433,6 +457,7 @@ def loads(data: bytes, *, allowed: Mapping[tuple[str, str], Any], what: str, max
         raise ValueError(f"{what}: malformed pickle ({type(err).__name__}: {err})") from err
     finally:
         loader.stubs.clear()
+        loader.arrays.clear()
         loader.seen.clear()
         for g, attributes in before:
             if _attributes(g) != attributes:
@@ -441,33 +466,14 @@ def loads(data: bytes, *, allowed: Mapping[tuple[str, str], Any], what: str, max
             gc.enable()
 
 
-def _attributes(g: type | types.FunctionType) -> tuple:
-    """What a BUILD opcode aimed at an allowed class or function can change."""
-    last = g.__bases__ if isinstance(g, type) else (g.__defaults__, g.__kwdefaults__)
-    return dict(vars(g)), g.__name__, g.__qualname__, last
-
-
-def _restore(g: Any, attributes: tuple) -> None:
-    names, g.__name__, g.__qualname__, last = attributes
-    for k in set(vars(g)) - set(names):
-        delattr(g, k)
-    for k, v in names.items():
-        if vars(g).get(k, _BUSY) is not v:
-            setattr(g, k, v)
-    if isinstance(g, type) and g.__bases__ != last:
-        g.__bases__ = last
-    elif not isinstance(g, type):
-        g.__defaults__, g.__kwdefaults__ = last
-
-
 _COMPRESSED = {b"\xfd7zXZ\x00": lzma.LZMAFile, b"\x1f\x8b": lambda f: gzip.GzipFile(fileobj=f), b"BZh": bz2.BZ2File}
 
 
 def read_pickle_file(path: str | Path, *, allowed: Mapping[tuple[str, str], Any], what: str, max_bytes: int,
                      max_depth: int = MAX_DEPTH) -> Any:  # fmt: skip
-    """`loads` of a pickle file, plain or xz / gzip / bz2 compressed (told by its magic bytes), decompressed
+    """`loads` of a pickle file, plain or xz / gzip / bz2 compressed (told by its magic bytes) and decompressed
     incrementally: the file and its content are each refused past `max_bytes`. Messages start with
-    "<path> (<what>)"; an OSError opening or reading the file itself passes through."""
+    "<path> (<what>)"; an OSError opening or reading the file passes through unchanged."""
     label = f"{path} ({what})"
     with open(path, "rb") as f:
         size = f.seek(0, io.SEEK_END)
@@ -477,15 +483,14 @@ def read_pickle_file(path: str | Path, *, allowed: Mapping[tuple[str, str], Any]
         head = f.read(6)
         f.seek(0)
         opener = next((o for magic, o in _COMPRESSED.items() if head.startswith(magic)), None)
-        if opener is None:
-            data = f.read()
-        else:
-            try:
-                data = _read_capped(opener(f), max_bytes)
-            except UnsafePickleError as err:
-                raise UnsafePickleError(f"{label}: {err}") from None
-            except (OSError, EOFError, lzma.LZMAError, zlib.error) as err:
-                raise ValueError(f"{label}: not a readable compressed stream ({type(err).__name__}: {err})") from err
+        try:
+            data = f.read() if opener is None else _read_capped(opener(f), max_bytes)
+        except UnsafePickleError as err:
+            raise UnsafePickleError(f"{label}: {err}") from None
+        except (EOFError, lzma.LZMAError, zlib.error, OSError) as err:
+            if isinstance(err, OSError) and err.errno is not None:  # the file's, not the data's (as bz2's are)
+                raise
+            raise ValueError(f"{label}: not a readable compressed stream ({type(err).__name__}: {err})") from err
     return loads(data, allowed=allowed, what=label, max_bytes=max_bytes, max_depth=max_depth)
 
 
