@@ -140,7 +140,7 @@ def _numpy1(data: bytes) -> bytes:
         elif op.name == "GLOBAL" and arg.startswith("numpy._core"):
             raw = b"c" + arg.replace("numpy._core", "numpy.core").replace(" ", "\n").encode() + b"\n"
         out += raw
-    assert b"numpy._core" not in out and b"numpy.core.multiarray" in out
+    assert b"numpy._core" not in out and b"numpy.core." in out
     return bytes(out)
 
 
@@ -242,8 +242,8 @@ def _child(data: bytes, mode: str = "safe", timeout: float = 20.0) -> subprocess
 
 
 REFUSALS = {"object_scalar": b"scalar of dtype object", "ndarray_short_list": b"refusing to call numpy.ndarray",
-            "reconstruct_short_list": b"one object per element", "gigabyte_object_array": b"refusing to call numpy.ndarray",
-            "long_binput": b"memo index past its offset", "put": b"memo index past its offset"}  # fmt: skip
+            "reconstruct_short_list": b"one object per element", "long_binput": b"memo index past its offset",
+            "gigabyte_object_array": b"refusing to call numpy.ndarray", "put": b"memo index past its offset"}
 
 
 @pytest.mark.parametrize("name", sorted(REPRODUCERS))
@@ -314,7 +314,7 @@ def test_the_allow_list_cannot_replace_numpy_builders() -> None:
     (_pickle(_frombuffer(b"\0" * 8, F8, (1,), "K")), "order"),
     (_pickle(_global("numpy.core.multiarray", "scalar"), b"(", OBJ, _p(b"A" * 8), b"tR"), "scalar of dtype object"),
     (_pickle(_global("numpy.core.multiarray", "scalar"), b"(", F8, _p(b"A" * 7), b"tR"), "not 8 bytes"),
-    (_pickle(_global("numpy.core.multiarray", "scalar"), b"(", _p("f8"), _p(b"A" * 8), b"tR"), "expected a numpy dtype"),
+    (_pickle(_global("numpy.core.multiarray", "scalar"), b"(", _p("f8"), _p(b"A" * 8), b"tR"), "expected a numpy"),
     (_pickle(_global("numpy.core.multiarray", "_reconstruct"), _p((1, (0,), b"b")), b"R"), "not of numpy.ndarray"),
     (_pickle(_dtype_ops("M8", (4, "<", None, None, None, -1, -1, 0, (None, (b"s", 1, 1, 1))))), "state"),
     (_pickle(_dtype_ops("V4", (3, "|", None, None, None, 4, 1, 0))), "refusing numpy dtype 'V4'"),
@@ -470,6 +470,29 @@ def test_files_plain_and_compressed(tmp_path: Path) -> None:
             read_pickle_file(f, allowed={}, what="log", max_bytes=1 << 20)
     with pytest.raises(FileNotFoundError):  # not a property of the bytes: the caller reports it
         read_pickle_file(tmp_path / "missing.pkl", allowed={}, what="log", max_bytes=1 << 20)
+
+
+def test_an_openscene_log_as_the_converter_writes_it(tmp_path: Path) -> None:
+    """Frame dicts pickled with HIGHEST_PROTOCOL under numpy 1 (arrays through `numpy.core.numeric._frombuffer`,
+    which today's log reader refuses), read with the log reader's allow-list."""
+    rng = np.random.default_rng(0)
+    frames = [{"token": f"{k:016x}", "timestamp": 1_620_000_000_000_000 + 500_000 * k, "roadblock_ids": ["17", "18"],
+               "can_bus": rng.normal(size=18), "ego2global_translation": rng.normal(size=3), "ego2global": np.eye(4),
+               "ego_dynamic_state": rng.normal(size=4).astype(np.float32), "driving_command": np.array([0, 1, 0, 0]),
+               "traffic_lights": [(42, True), (43, False)], "sample_prev": None,
+               "cams": {"CAM_F0": {"data_path": "a.jpg", "cam_intrinsic": np.eye(3), "distortion": np.zeros(5)}},
+               "anns": collections.OrderedDict(gt_boxes=rng.normal(size=(3, 7)).astype(np.float32),
+                                               gt_names=np.array(["vehicle", "pedestrian", "czone_sign"]),
+                                               track_tokens=np.array(["a1", "b2", "c3"]), instance_tokens=["i"] * 3)}
+              for k in range(6)]  # fmt: skip
+    data = pickle.dumps(frames, protocol=pickle.HIGHEST_PROTOCOL)
+    f = tmp_path / "log.pkl"
+    f.write_bytes(_numpy1(data))
+    assert b"numpy.core.numeric" in f.read_bytes()
+    log = read_pickle_file(f, allowed={("collections", "OrderedDict"): collections.OrderedDict}, what="NAVSIM log",
+                           max_bytes=256 << 20)  # fmt: skip
+    _same(log, pickle.loads(data))
+    assert log[0]["anns"]["gt_names"].dtype == np.dtype("<U10") and log[0]["anns"]["gt_names"].flags.writeable
 
 
 # -- the official metric caches ---------------------------------------------------------------------------
