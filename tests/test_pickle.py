@@ -64,15 +64,20 @@ def _same(mine, ref) -> None:
         assert mine == ref
 
 
-def _no_stubs(obj, seen=None) -> None:
+def _no_stubs(obj, seen: set | None = None) -> None:
+    """No stub of the loader is left in `obj` (its containers and object arrays walked)."""
     seen = set() if seen is None else seen
     if id(obj) in seen:
         return
     seen.add(id(obj))
     assert not isinstance(obj, P._Stub)
-    items = obj.values() if isinstance(obj, dict) else obj.flat if isinstance(obj, np.ndarray) and obj.dtype.hasobject \
-        else obj if isinstance(obj, (list, tuple)) else ()  # fmt: skip
-    for v in items:
+    if isinstance(obj, dict):
+        children = obj.values()
+    elif isinstance(obj, np.ndarray) and obj.dtype.hasobject:
+        children = obj.flat
+    else:
+        children = obj if isinstance(obj, (list, tuple)) else ()
+    for v in children:
         _no_stubs(v, seen)
 
 

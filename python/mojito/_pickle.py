@@ -65,7 +65,7 @@ def _dtype(descr: str, order: Any, elsize: Any) -> np.dtype:
     n = descr[1:]
     if descr in _NUMERIC or descr == "O8":
         want = -1
-    elif descr[:1] in ("U", "S") and n.isascii() and n.isdigit() and 0 < int(n) <= _MAX_STR:
+    elif descr[:1] in ("U", "S") and len(n) < 8 and n.isascii() and n.isdigit() and 0 < int(n) <= _MAX_STR:
         want = int(n) * (4 if descr[0] == "U" else 1)
     else:
         raise UnsafePickleError(f"refusing numpy dtype {_show(descr)} (not bool, int, float, complex, str, bytes "
@@ -177,6 +177,8 @@ def _bytes(*args: Any) -> bytes:
 
 
 class _Unpickler(pickle.Unpickler):
+    """The C unpickler, with `find_class` limited to a table."""
+
     def __init__(self, file: BinaryIO, table: Mapping[tuple[str, str], Any]) -> None:
         super().__init__(file)
         self._table = table
@@ -200,7 +202,8 @@ class _Loader:
         self.layouts: dict[type, tuple[tuple[str, ...], bool]] = {}  # of the allowed classes
 
     def table(self, allowed: Mapping[tuple[str, str], Any]) -> dict[tuple[str, str], Any]:
-        """`allowed` plus this load's numpy builders (and protocol 2's spelling of bytes)."""
+        """`allowed` plus this load's numpy builders (and protocol 2's spelling of bytes); notes the layouts of
+        the allowed classes, whose instances the swap walks."""
         own = {("numpy", "dtype"): self.dtype, ("numpy", "ndarray"): _ndarray, ("_codecs", "encode"): _bytes,
                ("builtins", "bytes"): _bytes, ("__builtin__", "bytes"): _bytes}  # fmt: skip
         for core in ("numpy.core", "numpy._core"):
@@ -222,7 +225,7 @@ class _Loader:
         for stubs in (self.stubs, self.arrays):  # a stub referenced beyond its list sits where no swap reaches
             for i in range(len(stubs)):
                 if sys.getrefcount(stubs[i]) > 2:
-                        raise UnsafePickleError("a numpy object is held where it cannot be swapped in (a recursive "
+                    raise UnsafePickleError("a numpy object is held where it cannot be swapped in (a recursive "
                                             "tuple, a dict key, a set, an opaque object)")  # fmt: skip
         return result
 
@@ -364,8 +367,8 @@ def _opcodes() -> tuple[bytes, frozenset[int], dict[int, int], dict[int, str]]:
 
 def _scan(data: bytes) -> None:
     """Walks the opcodes once, before the unpickler runs them: protocol 2 to 5, known opcodes, no out-of-band
-    buffer, persistent id or extension code, STOP last, no memo index beyond its own offset. (The costliest
-    step of a load, about 1,000 CPU instructions an opcode: the loop is kept tight.)"""
+    buffer, persistent id or extension code, STOP last, no memo index beyond its own offset. (A Python loop
+    over every opcode, about a third of a metric cache's load: kept tight.)"""
     if len(data) < 3 or data[0] != 0x80 or not 2 <= data[1] <= 5:
         raise UnsafePickleError("not a pickle of protocol 2 to 5")
     fixed, short, special, refused = _opcodes()
