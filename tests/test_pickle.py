@@ -20,7 +20,6 @@ import pickletools
 import struct
 import subprocess
 import sys
-import types
 from pathlib import Path
 
 import numpy as np
@@ -503,57 +502,12 @@ def test_an_openscene_log_as_the_converter_writes_it(tmp_path: Path) -> None:
 # -- the official metric caches ---------------------------------------------------------------------------
 
 
-@pytest.fixture(scope="module")
-def cache_reader():
-    """Today's metric-cache reader, `mojito.scoring.cache`. Where the C++ extension is not built it is imported
-    over a placeholder `mojito._core` (the reader never calls it), and every module that import added is
-    removed again afterwards."""
-    before = set(sys.modules)
-    try:
-        import mojito._core  # noqa: F401
-    except ImportError:
-        sys.modules["mojito._core"] = types.ModuleType("mojito._core")
-    from mojito.scoring import cache
+def cache_allowed() -> dict:
+    """What the metric-cache reader allows: its stand-ins for the nuPlan / NAVSIM classes, the WKB holder for
+    shapely and a str for pathlib."""
+    from mojito.scoring.metric_cache.unpickle import cache_globals
 
-    yield cache
-    for name in set(sys.modules) - before:
-        del sys.modules[name]
-
-
-def cache_allowed(cache) -> dict:
-    """What scoring/cache.py allows today, numpy aside: its stand-ins for the nuPlan / NAVSIM classes, the WKB
-    parser for shapely and a str for pathlib (the very objects its own unpickler uses)."""
-    cache._init_unpickler()
-    return {k: v for k, v in cache._CacheUnpickler._classes.items() if not k[0].startswith("numpy")}
-
-
-def _same_cache(mine, ref, cache) -> None:
-    """This module's object graph equals today's reader's, whose numpy arrays are lazy or list stand-ins."""
-    if isinstance(ref, (cache._LazyArray, cache._ReconstructedArray)):
-        assert type(mine) is np.ndarray
-        if isinstance(ref, cache._ReconstructedArray) and isinstance(ref._value, list):
-            assert mine.dtype == object and mine.shape == (len(ref._value),)
-            for a, b in zip(mine, ref._value):
-                _same_cache(a, b, cache)
-            return
-        ref = np.asarray(ref)
-        assert (mine.dtype.str, mine.shape, mine.tobytes()) == (ref.dtype.str, ref.shape, ref.tobytes())
-        return
-    assert type(mine) is type(ref), (type(mine), type(ref))
-    if isinstance(ref, dict):
-        assert list(mine) == list(ref)
-        for k in ref:
-            _same_cache(mine[k], ref[k], cache)
-    elif isinstance(ref, (list, tuple)):
-        assert len(mine) == len(ref)
-        for a, b in zip(mine, ref):
-            _same_cache(a, b, cache)
-    elif isinstance(ref, cache._Reduced):
-        _same_cache(mine._args, ref._args, cache)
-    elif isinstance(ref, np.generic):
-        assert mine.dtype == ref.dtype and mine.tobytes() == ref.tobytes()
-    else:
-        assert mine == ref or (mine != mine and ref != ref)  # (NaN)
+    return cache_globals()
 
 
 def _same_scene(mine, ref) -> None:
@@ -568,29 +522,27 @@ def _same_scene(mine, ref) -> None:
         assert mine == ref
 
 
-def test_official_caches_load_as_today(shared: Path, cache_reader) -> None:
-    """Every official cache: the same object graph as today's reader (arrays bit for bit), and the same scene."""
-    cache, allowed = cache_reader, cache_allowed(cache_reader)
+def test_official_caches_load_with_real_arrays_and_give_their_scenes(shared: Path) -> None:
+    """Every official cache: no stub left in the object graph, and the package's reader (this module under
+    the cache's allow-list) gives the scene converted from the graph read here."""
+    from mojito.scoring import load_metric_cache
+    from mojito.scoring.metric_cache.convert import scene_from_cache
+
+    allowed = cache_allowed()
     files = sorted((shared / "navsim_vectors").glob("v[12]/*.pkl"))
     assert len(files) == 96
     for f in files:
         mine = read_pickle_file(f, allowed=allowed, what="NAVSIM metric cache", max_bytes=64 << 20)
-        _same_cache(mine, cache._unpickle(lzma.decompress(f.read_bytes())), cache)
         _no_stubs(mine)
-        _same_scene(cache._scene_from_cache(mine, str(f)), cache.load_metric_cache(f))
+        _same_scene(scene_from_cache(mine, str(f)), load_metric_cache(f))
 
 
 _FLIPS = """
 import json, lzma, random, resource, sys, types
 resource.setrlimit(resource.RLIMIT_AS, (3 << 30, 3 << 30))
-try:
-    import mojito._core
-except ImportError:
-    sys.modules["mojito._core"] = types.ModuleType("mojito._core")
-from mojito.scoring import cache
+from mojito.scoring.metric_cache.unpickle import cache_globals
 from mojito._pickle import loads, read_pickle_file
-cache._init_unpickler()
-allowed = {k: v for k, v in cache._CacheUnpickler._classes.items() if not k[0].startswith("numpy")}
+allowed = cache_globals()
 path, tmp = sys.argv[1], sys.argv[2]
 packed = open(path, "rb").read()
 raw = lzma.decompress(packed)

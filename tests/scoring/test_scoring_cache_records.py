@@ -16,9 +16,15 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from mojito.scoring import ScoringScene, UnsafeCacheError, load_metric_cache
+from mojito._pickle import loads
 from mojito.scoring.metric_cache import unpickle as U
 from mojito.scoring.metric_cache import wkb as W
 from mojito.scoring.scene import PolygonSet
+
+
+def _records(raw: bytes):
+    """Pickle bytes through the metric-cache reader's unpickler and allow-list."""
+    return loads(raw, allowed=U.cache_globals(), what="NAVSIM metric cache", max_bytes=64 << 20)
 
 
 @pytest.fixture(scope="module")
@@ -57,7 +63,7 @@ def _same(a: PolygonSet, b: PolygonSet) -> None:
 def test_polygon_set_matches_the_per_polygon_path_on_every_cached_polygon(vectors: Path) -> None:
     n = 0
     for f in sorted(vectors.glob("v[12]/*.pkl")):
-        cache = U.unpickle_records(lzma.decompress(f.read_bytes()))
+        cache = _records(lzma.decompress(f.read_bytes()))
         polys = cache["drivable_area_map"]._args[2]
         _same(W.polygon_set(polys), _reference(polys))
         n += len(polys)
@@ -137,15 +143,13 @@ def test_malformed_record_states_are_value_errors(tmp_path: Path, state_ops: byt
 
 
 def test_records_hold_their_state_without_running_code() -> None:
-    import io
 
     raw = _record_pickle(*SE2, b"N}(X\x01\x00\x00\x00xG?\xf0\x00\x00\x00\x00\x00\x00u\x86")  # (None, {x: 1.0})
-    U.init_unpickler()
-    rec = U.CacheUnpickler(io.BytesIO(raw)).load()
+    rec = _records(raw)
     assert isinstance(rec, U.SlotRecord) and type(rec).__name__ == "StateSE2" and rec == [None, {"x": 1.0}]
     with pytest.raises(TypeError):
         pickle.dumps(rec)
-    mc = U.CacheUnpickler(io.BytesIO(_record_pickle(*MC, b"}(X\x01\x00\x00\x00aK\x01u"))).load()
+    mc = _records(_record_pickle(*MC, b"}(X\x01\x00\x00\x00aK\x01u"))
     assert isinstance(mc, U.Record) and mc == {"a": 1}
     with pytest.raises(TypeError):
         pickle.dumps(mc)
@@ -155,7 +159,7 @@ def test_a_foreign_global_in_a_build_state_is_refused(tmp_path: Path) -> None:
     state = b"\x8c\x02os\x8c\x06system\x93"  # BUILD(os.system): find_class must refuse it first
     f = tmp_path / "evil.pkl"
     f.write_bytes(_xz(_record_pickle(*MC, state)))
-    with pytest.raises(UnsafeCacheError, match="refusing to load os.system"):
+    with pytest.raises(UnsafeCacheError, match="refusing to construct os.system"):
         load_metric_cache(f)
 
 
@@ -223,10 +227,8 @@ def _object_array_pickle(shape_from: int, shape_to: int) -> bytes:
 def test_object_arrays_are_checked_before_numpy_sees_them(tmp_path: Path) -> None:
     """numpy's ndarray.__setstate__ crashes the process on an object array whose shape disagrees with
     its objects (found fuzzing a real v2 cache: one flipped shape byte); the reader refuses it."""
-    import io
 
-    U.init_unpickler()
-    ok = U.CacheUnpickler(io.BytesIO(_object_array_pickle(5, 5))).load()
+    ok = _records(_object_array_pickle(5, 5))
     assert list(ok) == [None] * 5 and len(ok) == 5
     f = tmp_path / "shape.pkl"
     f.write_bytes(_xz(_object_array_pickle(5, 179)))
@@ -235,11 +237,9 @@ def test_object_arrays_are_checked_before_numpy_sees_them(tmp_path: Path) -> Non
 
 
 def test_numeric_reconstructed_arrays_are_checked(tmp_path: Path) -> None:
-    import io
 
-    U.init_unpickler()
     a = np.arange(6.0).reshape(2, 3)
-    out = U.CacheUnpickler(io.BytesIO(pickle.dumps(a, protocol=4))).load()
+    out = _records(pickle.dumps(a, protocol=4))
     np.testing.assert_array_equal(np.asarray(out), a)
     bad = pickle.dumps(a, protocol=4).replace(b"K\x02K\x03\x86", b"K\x07K\x03\x86")
     f = tmp_path / "short.pkl"

@@ -54,7 +54,7 @@ def test_refuses_unknown_classes(tmp_path: Path) -> None:
     for payload in (Evil(), datetime.date(2020, 1, 1), collections.OrderedDict(a=1)):
         f = tmp_path / "evil.pkl"
         f.write_bytes(_xz(pickle.dumps(payload, protocol=5)))
-        with pytest.raises(UnsafeCacheError, match="refusing to load"):
+        with pytest.raises(UnsafeCacheError, match="refusing to construct"):
             load_metric_cache(f)
 
 

@@ -8,9 +8,8 @@ num_history - 1), as NAVSIM's SceneLoader builds them. Real logs and `mojito dat
 
 from __future__ import annotations
 
-import io
+import collections
 import math
-import pickle
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Iterable, Sequence
@@ -18,37 +17,24 @@ from typing import Iterable, Sequence
 import numpy as np
 from PIL import Image
 
+from mojito._pickle import read_pickle_file
 from mojito.geometry import to_local
 
 LIDAR_FIELDS = ("x", "y", "z", "intensity", "ring", "lidar_info")  # NAVSIM LidarIndex order
 COMMANDS = ("left", "straight", "right", "unknown")
 
-# What a log pickle may construct: numpy arrays and scalars, nothing else (a pickle is code).
-_SAFE_GLOBALS = {
-    ("numpy.core.multiarray", "_reconstruct"), ("numpy._core.multiarray", "_reconstruct"),
-    ("numpy.core.multiarray", "scalar"), ("numpy._core.multiarray", "scalar"),
-    ("numpy", "ndarray"), ("numpy", "dtype"), ("collections", "OrderedDict"),
-}  # fmt: skip
-
-
-class _LogUnpickler(pickle.Unpickler):
-    def find_class(self, module: str, name: str):
-        if (module, name) in _SAFE_GLOBALS:
-            return super().find_class(module, name)
-        raise pickle.UnpicklingError(f"refusing to construct {module}.{name}: log pickles hold only builtins and numpy")
+LOG_MAX_BYTES = 256 << 20  # an OpenScene log of a few hundred frames is a few MB
+# What a log pickle may construct besides builtins and numpy arrays (a pickle is code).
+_LOG_GLOBALS = {("collections", "OrderedDict"): collections.OrderedDict}
 
 
 def load_log(path: str | Path) -> list[dict]:
     """The frames of one log pickle; ValueError naming the file if it is missing, unreadable or malformed."""
     path = Path(path)
-    try:
-        data = path.read_bytes()
+    try:  # OpenScene writes pickle.HIGHEST_PROTOCOL (5); any protocol from 2 and numpy 1 or 2 paths read
+        frames = read_pickle_file(path, allowed=_LOG_GLOBALS, what="NAVSIM log", max_bytes=LOG_MAX_BYTES)
     except OSError as err:
-        raise ValueError(f"{path}: cannot read log ({err.strerror})") from err
-    try:
-        frames = _LogUnpickler(io.BytesIO(data)).load()
-    except Exception as err:  # truncated or foreign pickles raise many exception types
-        raise ValueError(f"{path}: not a readable NAVSIM log pickle ({err})") from err
+        raise ValueError(f"{path}: cannot read log ({err.strerror or err})") from err
     if not isinstance(frames, list) or not all(isinstance(f, dict) for f in frames):
         raise ValueError(f"{path}: a NAVSIM log is a list of frame dicts, got {type(frames).__name__}")
     for k, f in enumerate(frames):

@@ -4,8 +4,6 @@ restricted unpickler (a pickle is code)."""
 
 from __future__ import annotations
 
-import io
-import pickle
 import zipfile
 import zlib
 from pathlib import Path
@@ -13,7 +11,7 @@ from typing import Any
 
 import numpy as np
 
-from mojito.scoring.metric_cache.unpickle import numpy_globals
+from mojito._pickle import read_pickle_file
 
 
 class _Trajectory:
@@ -22,21 +20,12 @@ class _Trajectory:
     __slots__ = ("__dict__",)
 
 
+SUBMISSION_MAX_BYTES = 256 << 20  # a navtest submission is a few MB
 _SUBMISSION_CLASSES = {
     ("navsim.common.dataclasses", "Trajectory"): _Trajectory,
     ("navsim.common.dataclasses", "TrajectorySampling"): _Trajectory,
     ("nuplan.planning.simulation.trajectory.trajectory_sampling", "TrajectorySampling"): _Trajectory,
 }
-
-
-class _SubmissionUnpickler(pickle.Unpickler):
-    def find_class(self, module: str, name: str) -> Any:
-        if (module, name) in _SUBMISSION_CLASSES:
-            return _SUBMISSION_CLASSES[(module, name)]
-        allowed = numpy_globals()
-        if (module, name) in allowed:
-            return allowed[(module, name)]
-        raise pickle.UnpicklingError(f"refusing to load {module}.{name} from a submission pickle (a pickle is code)")
 
 
 def _poses_of(value: Any, token: str) -> np.ndarray:
@@ -64,11 +53,11 @@ def load_trajectories(path: Path, intervals: dict[str, float] | None = None) -> 
                 return {k: _poses_of(z[k], k) for k in z.files}
         except (zipfile.BadZipFile, zlib.error, EOFError, OSError, KeyError, RuntimeError, NotImplementedError) as err:
             raise ValueError(f"{path}: not a readable trajectory .npz ({type(err).__name__}: {err})") from err
-    raw = path.read_bytes()
     try:
-        data = _SubmissionUnpickler(io.BytesIO(raw)).load()
-    except (pickle.UnpicklingError, EOFError, AttributeError, KeyError, TypeError, ValueError) as err:
-        raise ValueError(f"{path}: not a readable trajectory pickle ({err})") from err
+        data = read_pickle_file(path, allowed=_SUBMISSION_CLASSES, what="NAVSIM submission",
+                                max_bytes=SUBMISSION_MAX_BYTES)
+    except OSError as err:
+        raise ValueError(f"{path}: cannot read the submission ({err.strerror or err})") from err
     if isinstance(data, dict) and "predictions" in data:
         preds = data["predictions"]
         merged: dict = {}

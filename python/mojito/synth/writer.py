@@ -140,7 +140,7 @@ def _write_log(out: str, cfg: SynthConfig, index: int) -> dict:
             os.replace(tmp, path)
     log_path = root / "navsim_logs" / cfg.split / f"{world.name}.pkl"
     tmp = log_path.with_suffix(".tmp")
-    tmp.write_bytes(pickle.dumps(frames, protocol=4))
+    tmp.write_bytes(pickle.dumps(frames, protocol=pickle.HIGHEST_PROTOCOL))  # as OpenScene writes logs
     os.replace(tmp, log_path)
     tokens = []
     for scene in scoring_scenes(world, frames, cfg):

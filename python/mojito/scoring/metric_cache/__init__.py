@@ -8,13 +8,11 @@ converted into a `ScoringScene` of numpy arrays (`convert`).
 from __future__ import annotations
 
 import csv
-import lzma
-import pickle
 from pathlib import Path
 from typing import Iterator
 
 from mojito.scoring.metric_cache.convert import scene_from_cache
-from mojito.scoring.metric_cache.unpickle import Record, UnsafeCacheError, unpickle_records
+from mojito.scoring.metric_cache.unpickle import Record, UnsafeCacheError, read_records
 from mojito.scoring.scene import ScoringScene
 
 __all__ = ["UnsafeCacheError", "iter_metric_cache_folder", "load_metric_cache"]
@@ -40,27 +38,16 @@ def load_metric_cache(path: str | Path) -> ScoringScene:
 
 def _load(path: Path) -> ScoringScene:
     try:
-        raw = lzma.decompress(path.read_bytes())
-    except lzma.LZMAError as err:
-        raise ValueError(f"{path}: not a readable lzma metric cache ({err})") from err
-    except EOFError as err:
-        raise ValueError(f"{path}: truncated metric cache ({err})") from err
-    try:
-        cache = unpickle_records(raw)
-    except UnsafeCacheError as err:
-        raise UnsafeCacheError(f"{path}: {err}") from None
-    except (
-        pickle.UnpicklingError, EOFError, TypeError, AttributeError, IndexError, KeyError, ValueError,
-        OverflowError, MemoryError, RecursionError,
-    ) as err:  # fmt: skip
-        raise ValueError(f"{path}: malformed metric cache pickle ({type(err).__name__}: {err})") from err
+        cache = read_records(path)  # its ValueErrors (UnsafeCacheError among them) name the file
+    except OSError as err:
+        raise ValueError(f"{path}: cannot read the metric cache ({err.strerror or err})") from err
     if type(cache).__name__ != "MetricCache" or not isinstance(cache, Record):
         raise ValueError(f"{path}: the pickle holds {type(cache).__name__}, not a MetricCache")
     try:
         return scene_from_cache(cache, str(path))
     except ValueError as err:
         raise ValueError(f"{path}: {err}") from err
-    except (KeyError, AttributeError, TypeError, IndexError, OverflowError) as err:
+    except (KeyError, AttributeError, TypeError, IndexError, OverflowError, MemoryError, RecursionError) as err:
         raise ValueError(f"{path}: metric cache lacks an expected field ({type(err).__name__}: {err})") from err
 
 

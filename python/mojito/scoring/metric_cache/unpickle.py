@@ -1,20 +1,19 @@
-"""The restricted unpickler of NAVSIM metric caches: every class such a file contains, mapped to an inert
-stand-in (a record of attributes, no behaviour), a handful of checked numpy reconstructors, and a lazy WKB
-holder standing in for `shapely.io.from_wkb`. Any other global is refused with `UnsafeCacheError`: a pickle
-is a program.
+"""What a NAVSIM metric cache may construct: every class such a file contains, mapped to an inert stand-in
+(a record of attributes, no behaviour), and a lazy WKB holder standing in for `shapely.io.from_wkb`. The
+file is read by `mojito._pickle` (numpy's arrays by its own checked builders); any other global is refused
+with `UnsafeCacheError`: a pickle is a program.
 """
 
 from __future__ import annotations
 
-import math
-import pickle
-from typing import Any, Iterator
+import functools
+import gc
+from pathlib import Path
+from typing import Any
 
-import numpy as np
+from mojito._pickle import UnsafePickleError, read_pickle_file
 
-
-class UnsafeCacheError(pickle.UnpicklingError, ValueError):
-    """The pickle names a global that a NAVSIM metric cache never contains."""
+UnsafeCacheError = UnsafePickleError  # the name this reader has always raised
 
 
 class Record(dict):
@@ -130,131 +129,29 @@ def _posix_path(*parts: str) -> str:
     return "/".join(parts)
 
 
-class _LazyArray:
-    """A numpy array pickled by value (numpy's `_frombuffer(buffer, dtype, shape, order)`), built only when
-    read through `np.asarray`. A cache holds hundreds of 2-float `StateVector2D._array`s that the conversion
-    never reads (it takes `_x` / `_y`); building each as an ndarray was about a fifth of a v2 file's
-    unpickling time."""
-
-    __slots__ = ("_args",)
-    _build: Any = None  # numpy's _frombuffer, set with the unpickler's table
-
-    def __init__(self, *args: Any) -> None:
-        self._args = args
-
-    def __array__(self, dtype: Any = None, copy: Any = None) -> np.ndarray:
-        a = _LazyArray._build(*self._args)
-        return a if dtype is None else a.astype(dtype, copy=False)
-
-    def __reduce__(self):  # never re-pickled
-        raise TypeError("cache records cannot be pickled")
+METRIC_CACHE_MAX_BYTES = 64 << 20  # an official cache decompresses to a fraction of a MB
 
 
-def numpy_globals() -> dict[tuple[str, str], Any]:
-    try:  # numpy >= 2 (numpy.core is a deprecated alias there)
-        from numpy._core import multiarray, numeric
-    except ImportError:  # numpy 1.x
-        from numpy.core import multiarray, numeric  # type: ignore[no-redef]
-
-    table: dict[tuple[str, str], Any] = {}
-    for core in ("numpy.core", "numpy._core"):
-        table[(f"{core}.multiarray", "scalar")] = multiarray.scalar
-        table[(f"{core}.multiarray", "_reconstruct")] = multiarray._reconstruct
-        table[(f"{core}.numeric", "_frombuffer")] = _LazyArray
-    _LazyArray._build = numeric._frombuffer
-    table[("numpy", "dtype")] = np.dtype
-    table[("numpy", "ndarray")] = np.ndarray
+@functools.cache
+def cache_globals() -> dict[tuple[str, str], Any]:
+    """Every global a metric cache names, mapped to its stand-in (built once, so isinstance checks hold)."""
+    table = _make_classes()
+    table[("shapely.io", "from_wkb")] = _from_wkb
+    table[("shapely.wkb", "loads")] = _from_wkb
+    table[("pathlib", "PosixPath")] = _posix_path
     return table
 
 
-class _ReconstructedArray:
-    """Stand-in for numpy's `_reconstruct(ndarray, (0,), b'b')` + BUILD `(1, shape, dtype, fortran, data)`
-    (the object arrays of occupancy-map geometries). numpy's own `ndarray.__setstate__` trusts the state:
-    an object array whose shape disagrees with its list of objects crashes the process (seen fuzzing
-    real caches). Here the state is checked first, then kept as a plain list (object dtype, what the
-    conversion iterates) or a checked ndarray (numeric dtypes)."""
-
-    __slots__ = ("_value",)
-
-    def __init__(self, *args: Any) -> None:
-        self._value: Any = None
-
-    def __setstate__(self, state: Any) -> None:
-        if type(state) is tuple and len(state) == 5:  # fast path: a 1-D object array, what caches hold
-            _, shape, dtype, fortran, data = state
-            if (
-                type(shape) is tuple and len(shape) == 1 and type(data) is list and type(shape[0]) is int
-                and shape[0] == len(data) and type(fortran) is bool and isinstance(dtype, np.dtype)
-                and dtype.kind == "O"
-            ):  # fmt: skip
-                self._value = data
-                return
-        if not (isinstance(state, tuple) and len(state) == 5):
-            raise UnsafeCacheError("a numpy array state is not (version, shape, dtype, fortran, data)")
-        _, shape, dtype, fortran, data = state
-        if not (isinstance(shape, tuple) and all(type(n) is int and n >= 0 for n in shape)):
-            raise UnsafeCacheError(f"a numpy array state has the shape {shape!r}")
-        if not isinstance(dtype, np.dtype) or type(fortran) is not bool:
-            raise UnsafeCacheError("a numpy array state has no dtype")
-        size = math.prod(shape)
-        if dtype.hasobject:
-            if dtype != np.dtype(object) or type(data) is not list or len(data) != size or len(shape) > 1:
-                raise UnsafeCacheError("an object array state does not hold one object per element")
-            self._value = data
-            return
-        if not isinstance(data, (bytes, bytearray)) or len(data) != size * dtype.itemsize:
-            raise UnsafeCacheError("a numpy array state does not hold its elements' bytes")
-        self._value = np.frombuffer(bytearray(data), dtype=dtype).reshape(shape, order="F" if fortran else "C")
-
-    def __iter__(self) -> Iterator[Any]:
-        return iter(self._value if self._value is not None else ())
-
-    def __len__(self) -> int:
-        return len(self._value) if self._value is not None else 0
-
-    def __array__(self, dtype: Any = None, copy: Any = None) -> np.ndarray:
-        return np.asarray(self._value if self._value is not None else [], dtype=dtype)
-
-    def __reduce__(self):  # never re-pickled
-        raise TypeError("cache records cannot be pickled")
-
-
-class CacheUnpickler(pickle.Unpickler):
-    _classes: dict[tuple[str, str], Any] = {}
-
-    def find_class(self, module: str, name: str) -> Any:
-        try:
-            return self._classes[(module, name)]
-        except KeyError:
-            raise UnsafeCacheError(
-                f"refusing to load {module}.{name}: not a class of a NAVSIM metric cache (a pickle is code)"
-            ) from None
-
-
-def init_unpickler() -> None:
-    if not CacheUnpickler._classes:
-        table = _make_classes()
-        table.update(numpy_globals())
-        for core in ("numpy.core", "numpy._core"):  # (the submission reader keeps numpy's own)
-            table[(f"{core}.multiarray", "_reconstruct")] = _ReconstructedArray
-        table[("shapely.io", "from_wkb")] = _from_wkb
-        table[("shapely.wkb", "loads")] = _from_wkb
-        table[("pathlib", "PosixPath")] = _posix_path
-        CacheUnpickler._classes = table
-
-
-def unpickle_records(raw: bytes) -> Any:
-    import gc
-    import io
-
-    init_unpickler()
+def read_records(path: str | Path) -> Any:
+    """The records of a metric-cache file (xz-compressed pickle), through the memory-safe restricted unpickler:
+    any global but the table's is refused with `UnsafeCacheError`, every other defect is a ValueError."""
     # a cache is some 10^4 small objects that all stay alive: the cyclic collector's passes over them while
-    # they are created (about 5 % of a v2 file's load in instructions) find nothing, so it pauses meanwhile
-    # (re-enabled only if it was on: nested or concurrent loads leave it as they found it)
+    # they are created find nothing, so it pauses meanwhile (re-enabled only if it was on)
     was_enabled = gc.isenabled()
     gc.disable()
     try:
-        return CacheUnpickler(io.BytesIO(raw)).load()
+        return read_pickle_file(path, allowed=cache_globals(), what="NAVSIM metric cache",
+                                max_bytes=METRIC_CACHE_MAX_BYTES)
     finally:
         if was_enabled:
             gc.enable()
