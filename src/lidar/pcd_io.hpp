@@ -1,4 +1,5 @@
-// Point-cloud files: PCD through PCL (every encoding and field type), raw nuScenes / KITTI `.bin`.
+// Point-cloud files: PCD (every encoding and field type; read here, written through PCL), raw nuScenes /
+// KITTI `.bin`.
 //
 // PCL stays inside pcd_io.cpp: this header uses only std types, so including it costs nothing.
 #pragma once
@@ -8,6 +9,7 @@
 #include <vector>
 
 #include "lidar/cloud.hpp"
+#include "lidar/pcd_header.hpp"
 
 namespace mojito::lidar {
 
@@ -19,21 +21,18 @@ struct PointTable {
   std::vector<T> values;  // rows * cols
 };
 
-/// Reads a PCD file (ascii, binary or binary_compressed; fields of any PCL type, converted to T).
+/// Reads a PCD file (ascii, binary or binary_compressed; fields of any PCD type, converted to T).
 /// A field with COUNT n > 1 becomes n columns named name_0 .. name_{n-1}; PCL's "_" padding fields are
-/// skipped. Organised clouds keep every point (NaN rows included), rows = WIDTH * HEIGHT.
-/// Throws std::invalid_argument for a missing, corrupt or truncated file.
+/// skipped. Organised clouds keep every point (NaN rows included), rows = WIDTH * HEIGHT. Bytes after the
+/// last point are ignored (NAVSIM pads its files with zeros).
+/// The header is parsed strictly (parse_pcd_header) and every size it implies is checked against the
+/// file's before anything is allocated; the body is decoded here (PCL's reader trusts the header, and
+/// PCL 1.13 reads some damaged headers out of bounds), with PCL's bounded LZF decoder for
+/// binary_compressed. Values equal PCL's reader's bit for bit on well-formed files; ascii values must be
+/// numbers of their field's type (integers in range; "nan"/"inf" for floats). Throws
+/// std::invalid_argument for a missing, corrupt or truncated file.
 template <class T>
 PointTable<T> read_pcd(const std::string& path);
-
-/// A PCD field type: 'F' (float, size 4 or 8), 'I' (signed) or 'U' (unsigned) integer of size 1, 2, 4 or 8.
-struct PcdType {
-  char kind = 'F';
-  int size = 4;
-};
-
-enum class PcdEncoding { ascii, binary, binary_compressed };
-PcdEncoding parse_pcd_encoding(const std::string& name);
 
 /// Writes `values` (rows x cols, any strides) as an unorganised PCD (WIDTH rows, HEIGHT 1) through PCL's
 /// writer, one field per column. Values are converted to each field's type (integers saturate, NaN -> 0).

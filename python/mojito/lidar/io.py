@@ -1,5 +1,5 @@
-"""Point-cloud files: PCD (through PCL: ascii, binary, binary_compressed, any field type), nuScenes and
-KITTI raw `.bin` scans, and `read_lidar` choosing by file name."""
+"""Point-cloud files: PCD (ascii, binary, binary_compressed, any field type; read by our checked C++ reader,
+written through PCL), nuScenes and KITTI raw `.bin` scans, and `read_lidar` choosing by file name."""
 
 from __future__ import annotations
 
@@ -36,7 +36,9 @@ def read_pcd(path: str | os.PathLike, *, dtype: Any = np.float32) -> tuple[np.nd
     """A PCD file as an (M, F) array (float32, or float64 for exact 32-bit integer fields) and its field names.
 
     M = WIDTH*HEIGHT (organised clouds keep their NaN points); a field of COUNT n becomes n columns
-    name_0..name_{n-1}. Missing, corrupt or truncated files raise ValueError.
+    name_0..name_{n-1}. Missing, corrupt or truncated files raise ValueError (LidarFileNotFoundError for a
+    missing one). The header is read strictly, so that no header means two things: a repeated key, a line of
+    only whitespace, a malformed value or a size the file cannot hold is an error naming what was wrong.
     """
     dt = np.dtype(dtype)
     if dt not in (np.float32, np.float64):
