@@ -132,6 +132,7 @@ void lidar(py::module_& m) {
         for (std::size_t i = 0; i < clouds.size(); ++i)
           views.push_back(cloud_view(clouds[i], ("clouds[" + std::to_string(i) + "]").c_str()));
         const PillarOptions o = pillar_options(xr, yr, zr, grid, K, N, feats, pad);
+        check_batch(views, o, seeds);  // before allocating B x K x N x F
         TokenArrays out(py::ssize_t(clouds.size()), K, N, o.num_features());
         TokensView view = out.view();
         {

@@ -228,3 +228,54 @@ def test_ascii_float_specials_and_subnormals(tmp_path):
     values, _ = mojito.read_pcd(path)
     assert np.isnan(values[0, 0]) and values[0, 1] == -np.inf and values[0, 2] == np.float32(1.4e-45)
     assert np.isnan(values[1, 0]) and values[1, 1] == 2.5 and np.signbit(values[1, 2])
+
+
+# ---------------------------------------------------------------- tokenisers
+@pytest.mark.parametrize("code", [
+    "mojito.pillar_group(np.array([[2.9e38, 0, 0]], np.float32), x_range=(-3e38, 3e38), seed=0)",
+    "mojito.pillar_group(np.array([[1e38, 0, 0]], np.float32), x_range=(-1e39, 1e39), seed=0)",
+    "mojito.pillar_group(np.array([[1e308, 0, 0]]), x_range=(-1e308, 1e308), seed=0)",
+    "mojito.pillar_group(np.array([[0, 1e308, 0]]), y_range=(-1e308, 1e308), seed=0)",
+    "mojito.pillar_group_batch([np.zeros((5, 3), 'f4')], x_range=(-1e39, 1e39))",
+])
+def test_extreme_finite_ranges_are_refused(tmp_path, code):
+    """The cell index overflowed int (UBSan: inf is outside the range of int) and a negative cell was
+    written: ranges now lie within +-1e38, where every offset is a finite float32."""
+    expect(run_isolated(code, None, tmp_path), "ValueError", "must lie within +-1e38")
+
+
+def test_the_widest_range_allowed_bins_exactly():
+    pts = np.array([[9e37, 0.5, 0.0], [-1e38, 0.5, 0.0], [0.0, 0.5, 0.0], [9.9e37, 0.5, 0.0]])
+    for dtype in (np.float32, np.float64):
+        tok = mojito.pillar_group(pts.astype(dtype), x_range=(-1e38, 1e38), y_range=(0, 1), grid=(32, 1),
+                                  num_pillars=4, pad="zeros", seed=0)
+        assert sorted(tok.cells[tok.mask].tolist()) == [0, 16, 30, 31]  # floor((x + 1e38) / 6.25e36)
+        assert np.isfinite(tok.points).all() and np.isfinite(tok.centers).all()
+
+
+def test_a_cell_narrower_than_flt_min_is_refused():
+    with pytest.raises(ValueError, match="too narrow"):
+        mojito.pillar_group(np.zeros((3, 3), np.float32), x_range=(0.0, 1e-40), pad="zeros")
+
+
+@pytest.mark.parametrize("code, words", [
+    ("mojito.pillar_group_batch([], num_pillars=2000)", "pad='zeros'"),
+    ("mojito.pillar_group_batch([], x_range=(0, 1e-300))", "too narrow"),
+    ("mojito.pillar_group(np.zeros((9, 3), 'f4'), points_per_pillar=10**6)", "more than the 2^27"),
+    ("mojito.pillar_group_batch([np.zeros((9, 3), 'f4')] * 50, num_pillars=1024, points_per_pillar=1024)",
+     "50 clouds of 3145728 values"),
+    ("mojito.pillar_group(np.zeros((9, 3), 'f4'), grid=(32768, 32768), pad='zeros')", "at most 2^24 cells"),
+    ("mojito.fps_knn_group(np.zeros((9, 3), 'f4'), num_groups=2**31 - 1, group_size=2**31 - 1)", "2^27"),
+    ("mojito.fps_knn_group(np.array([[1e38, 0, 0], [-1e38, 0, 0], [0, 0, 0]], 'f4'), num_groups=3)",
+     "|x|, |y|, |z| <= 1e18"),
+    ("mojito.fps_knn_group(np.array([[0, 0, 0], [0, 0, 1e300]]), num_groups=2)", "row 1 has (0, 0, 1e+300)"),
+])
+def test_garbage_sizes_and_coordinates_are_refused(tmp_path, code, words):
+    expect(run_isolated(code, None, tmp_path), "ValueError", words)
+
+
+def test_fps_on_huge_but_allowed_coordinates_is_finite():
+    pts = np.array([[1e18, 0, 0], [-1e18, 0, 0], [0, 1e18, 0], [0, 0, -1e18], [1, 2, 3]], np.float32)
+    tok = mojito.fps_knn_group(pts, num_groups=5, group_size=3)
+    assert tok.mask.all() and np.isfinite(tok.points).all()
+    assert sorted(tok.cells.tolist()) == [0, 1, 2, 3, 4]

@@ -7,6 +7,7 @@
 #include <stdexcept>
 #include <string>
 
+#include "common/format.hpp"
 #include "common/random.hpp"
 #include "lidar/kdtree.hpp"
 
@@ -15,6 +16,10 @@ namespace mojito::lidar {
 void FpsKnnOptions::check() const {
   if (num_groups < 1) throw std::invalid_argument("num_groups must be >= 1, got " + std::to_string(num_groups));
   if (group_size < 1) throw std::invalid_argument("group_size must be >= 1, got " + std::to_string(group_size));
+  if (std::uint64_t(num_groups) * std::uint64_t(group_size) * 3 > kMaxTokenValues)
+    throw std::invalid_argument("num_groups x group_size x 3 = " + std::to_string(num_groups) + " x " +
+                                std::to_string(group_size) + " x 3 values, more than the 2^27 (512 MiB of float32) " +
+                                "one call may return");
 }
 
 namespace {
@@ -66,9 +71,15 @@ void fps_knn_impl(const CloudMap<T>& P, const FpsKnnOptions& o, std::optional<st
   // Valid rows, as float32 structure-of-arrays.
   std::vector<std::uint32_t> row;
   row.reserve(std::size_t(P.rows()));
-  for (Index i = 0; i < P.rows(); ++i)
-    if (std::isfinite(double(P(i, 0))) && std::isfinite(double(P(i, 1))) && std::isfinite(double(P(i, 2))))
-      row.push_back(static_cast<std::uint32_t>(i));
+  for (Index i = 0; i < P.rows(); ++i) {
+    const double x = double(P(i, 0)), y = double(P(i, 1)), z = double(P(i, 2));
+    if (!std::isfinite(x) || !std::isfinite(y) || !std::isfinite(z)) continue;
+    if (std::fabs(x) > kMaxFpsCoordinate || std::fabs(y) > kMaxFpsCoordinate || std::fabs(z) > kMaxFpsCoordinate)
+      throw std::invalid_argument("fps_knn_group needs |x|, |y|, |z| <= 1e18 (squared distances in float32), row " +
+                                  std::to_string(i) + " has (" + format_number(x) + ", " + format_number(y) + ", " +
+                                  format_number(z) + ")");
+    row.push_back(static_cast<std::uint32_t>(i));
+  }
   const auto n = static_cast<std::uint32_t>(row.size());
   std::vector<float> x(n), y(n), z(n);
   for (std::uint32_t j = 0; j < n; ++j) {

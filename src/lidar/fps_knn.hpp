@@ -11,9 +11,13 @@
 
 namespace mojito::lidar {
 
+/// The largest |x|, |y|, |z| of a valid row: squared distances (up to 12 x bound^2) stay finite in float32.
+inline constexpr double kMaxFpsCoordinate = 1e18;
+
 struct FpsKnnOptions {
   int num_groups = 512;  // G
   int group_size = 64;   // S
+  /// Throws std::invalid_argument unless G, S >= 1 and G * S * 3 <= kMaxTokenValues.
   void check() const;
 };
 
@@ -23,7 +27,8 @@ struct FpsKnnOptions {
 std::vector<std::uint32_t> farthest_point_sample(const float* x, const float* y, const float* z, std::uint32_t n,
                                                  std::uint32_t count, std::uint32_t first);
 
-/// Groups a cloud (rows with a non-finite x, y or z are ignored) into `out` (G*S*3, G*3, G, G, G):
+/// Groups a cloud (rows with a non-finite x, y or z are ignored; a finite coordinate beyond
+/// kMaxFpsCoordinate throws std::invalid_argument, as its distances would overflow) into `out` (G*S*3, G*3, G, G, G):
 /// points = neighbour - centre, nearest first (ties by input index); centers = centre xyz; cells = the
 /// centre's row in the input; counts = min(S, valid points); mask = true. With fewer valid points than S
 /// the neighbours repeat cyclically; with fewer than G the remaining groups are padding (mask false,

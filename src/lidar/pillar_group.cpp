@@ -13,6 +13,7 @@
 #include <immintrin.h>
 #endif
 
+#include "common/format.hpp"
 #include "common/parallel.hpp"
 #include "common/random.hpp"
 
@@ -40,18 +41,24 @@ PadMode parse_pad_mode(const std::string& name) {
   throw std::invalid_argument("unknown pad mode '" + name + "': expected 'empty_cells' or 'zeros'");
 }
 
-void PillarOptions::check(Index cols) const {
-  auto range = [](const char* axis, double lo, double hi) {
+void PillarOptions::check() const {
+  auto range = [](const char* axis, double lo, double hi, int n) {
     if (!std::isfinite(lo) || !std::isfinite(hi) || !(lo < hi))
       throw std::invalid_argument(std::string(axis) + "_range must be finite with lo < hi, got (" +
-                                  std::to_string(lo) + ", " + std::to_string(hi) + ")");
+                                  format_number(lo) + ", " + format_number(hi) + ")");
+    if (std::fabs(lo) > kMaxRangeBound || std::fabs(hi) > kMaxRangeBound)
+      throw std::invalid_argument(std::string(axis) + "_range must lie within +-1e38 (so that every offset in it " +
+                                  "is a finite float32), got (" + format_number(lo) + ", " + format_number(hi) + ")");
+    if (n > 0 && !((hi - lo) / n >= kMinCellSize))
+      throw std::invalid_argument(std::string(axis) + "_range is too narrow for its " + std::to_string(n) +
+                                  " cells: a cell must be at least 1.2e-38 wide (FLT_MIN)");
   };
-  range("x", x_lo, x_hi);
-  range("y", y_lo, y_hi);
-  range("z", z_lo, z_hi);
-  if (nx < 1 || ny < 1 || std::int64_t(nx) * ny > (std::int64_t(1) << 30))
-    throw std::invalid_argument("grid must be two positive sizes with at most 2^30 cells, got (" +
+  if (nx < 1 || ny < 1 || std::int64_t(nx) * ny > kMaxGridCells)
+    throw std::invalid_argument("grid must be two positive sizes with at most 2^24 cells, got (" +
                                 std::to_string(nx) + ", " + std::to_string(ny) + ")");
+  range("x", x_lo, x_hi, nx);
+  range("y", y_lo, y_hi, ny);
+  range("z", z_lo, z_hi, 0);
   if (num_pillars < 1) throw std::invalid_argument("num_pillars must be >= 1, got " + std::to_string(num_pillars));
   if (points_per_pillar < 1)
     throw std::invalid_argument("points_per_pillar must be >= 1, got " + std::to_string(points_per_pillar));
@@ -59,6 +66,14 @@ void PillarOptions::check(Index cols) const {
     throw std::invalid_argument("pad='empty_cells' needs num_pillars <= grid cells (" + std::to_string(nx * ny) +
                                 "), got " + std::to_string(num_pillars) + "; use pad='zeros'");
   if (features.empty()) throw std::invalid_argument("features must name at least one feature");
+  if (token_values() > kMaxTokenValues)
+    throw std::invalid_argument("num_pillars x points_per_pillar x features = " + std::to_string(num_pillars) + " x " +
+                                std::to_string(points_per_pillar) + " x " + std::to_string(features.size()) +
+                                " values, more than the 2^27 (512 MiB of float32) one call may return");
+}
+
+void PillarOptions::check(Index cols) const {
+  check();
   for (const Feature& f : features)
     if (f.kind == Feature::column && (f.column_index < 0 || f.column_index >= cols))
       throw std::invalid_argument("feature c" + std::to_string(f.column_index) + " needs an input column " +
@@ -449,15 +464,24 @@ Tokens pillar_group(const CloudView& cloud, const PillarOptions& options, std::u
   return t;
 }
 
-void pillar_group_batch(const std::vector<CloudView>& clouds, const PillarOptions& options,
-                        const std::vector<std::uint64_t>& seeds, int num_threads, const TokensView& out) {
+void check_batch(const std::vector<CloudView>& clouds, const PillarOptions& options,
+                 const std::vector<std::uint64_t>& seeds) {
   if (seeds.size() != clouds.size())
     throw std::invalid_argument("need one seed per cloud: " + std::to_string(clouds.size()) + " clouds, " +
                                 std::to_string(seeds.size()) + " seeds");
-  for (const CloudView& c : clouds) {  // fail before any work starts
+  options.check();
+  for (const CloudView& c : clouds) {
     c.check();
     options.check(c.cols);
   }
+  if (options.token_values() * clouds.size() > kMaxTokenValues)
+    throw std::invalid_argument(std::to_string(clouds.size()) + " clouds of " + std::to_string(options.token_values()) +
+                                " values each are more than the 2^27 (512 MiB of float32) one call may return");
+}
+
+void pillar_group_batch(const std::vector<CloudView>& clouds, const PillarOptions& options,
+                        const std::vector<std::uint64_t>& seeds, int num_threads, const TokensView& out) {
+  check_batch(clouds, options, seeds);  // fail before any work starts
   const std::size_t K = std::size_t(options.num_pillars);
   const std::size_t NF = std::size_t(options.points_per_pillar) * std::size_t(options.num_features());
   parallel_for(clouds.size(), num_threads,

@@ -6,6 +6,11 @@
 
 namespace mojito::lidar {
 
+/// The most float32 point features (K x N x F, summed over a batch) one tokeniser call may write: 512 MiB.
+/// Far above any real configuration (MOJITO's 512 x 64 x 3 is 98,304), and checked before anything is
+/// allocated, so a mistyped size is a clear error instead of a multi-gigabyte allocation.
+inline constexpr std::uint64_t kMaxTokenValues = std::uint64_t(1) << 27;
+
 /// Caller-owned output buffers (C-contiguous): points K*N*F, centers K*3, cells K, counts K, mask K.
 /// The tokenisers write every element, so the buffers need no initialisation.
 struct TokensView {
