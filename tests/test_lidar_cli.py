@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 import mojito
 from mojito.cli import main
@@ -42,3 +43,12 @@ def test_importing_mojito_imports_neither_torch_nor_threads():
             "print('torch' in sys.modules, threading.active_count())")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout.split()
     assert out == ["False", "1"]
+
+
+def test_tokenize_refuses_fewer_than_one_timed_run(capsys):
+    """A median over zero runs used to be printed as a time."""
+    for repeat in ("0", "-3", "two"):
+        with pytest.raises(SystemExit) as e:
+            main(["tokenize", "--repeat", repeat])
+        assert e.value.code == 2
+        assert "--repeat: expected an int >= 1" in capsys.readouterr().err

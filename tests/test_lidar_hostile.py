@@ -279,3 +279,11 @@ def test_fps_on_huge_but_allowed_coordinates_is_finite():
     tok = mojito.fps_knn_group(pts, num_groups=5, group_size=3)
     assert tok.mask.all() and np.isfinite(tok.points).all()
     assert sorted(tok.cells.tolist()) == [0, 1, 2, 3, 4]
+
+
+@pytest.mark.parametrize("cols, kind, words", [("2.7", "TypeError", "columns must be an int, got float"),
+                                               ("0", "ValueError", "columns must be an int in [1"),
+                                               ("True", "TypeError", "bool")])
+def test_read_bin_columns_must_be_a_positive_int(tmp_path, cols, kind, words):
+    data = np.zeros(12, np.float32).tobytes()
+    expect(run_isolated(f"mojito.read_bin(path, {cols})", data, tmp_path), kind, words)

@@ -18,10 +18,22 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("files", nargs="*", type=Path, help="cloud files (.pcd, nuScenes .pcd.bin, KITTI .bin)")
     p.add_argument("--no-generated", action="store_true", help="skip the generated driving-like scan")
     p.add_argument("--fps-knn", action="store_true", help="also run Uni3D's FPS+KNN grouping (slower)")
-    p.add_argument("--repeat", type=int, default=20, help="timed repetitions of pillar_group (median reported)")
+    p.add_argument("--repeat", type=_positive_int, default=20,
+                   help="timed repetitions of pillar_group, at least 1 (median reported)")
     p.add_argument("--seed", type=int, default=0, help="sampling seed")
     p.add_argument("--save", type=Path, help="write the first cloud's pillar tokens to this .npz file")
     p.add_argument("--plot", type=Path, help="write a bird's-eye view of the first cloud and its pillars (.png)")
+
+
+def _positive_int(text: str) -> int:
+    """argparse type: an int >= 1 (a median over zero runs would be a made-up time)."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an int >= 1, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"expected an int >= 1, got {value}")
+    return value
 
 
 def _ms(seconds: float) -> str:
@@ -30,7 +42,7 @@ def _ms(seconds: float) -> str:
 
 def _median_time(fn, repeat: int) -> float:
     times = []
-    for _ in range(max(1, repeat)):
+    for _ in range(repeat):
         t0 = time.perf_counter()
         fn()
         times.append(time.perf_counter() - t0)

@@ -9,7 +9,7 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from ._arrays import is_torch
+from ._arrays import as_count, is_torch
 
 NUSCENES_FIELDS = ("x", "y", "z", "intensity", "ring")
 KITTI_FIELDS = ("x", "y", "z", "reflectance")
@@ -74,10 +74,13 @@ def write_pcd(path: str | os.PathLike, points: Any, fields: Sequence[str], *, en
 
 
 def read_bin(path: str | os.PathLike, columns: int) -> np.ndarray:
-    """A headerless little-endian float32 scan with `columns` values per point, as (M, columns) float32."""
+    """A headerless little-endian float32 scan with `columns` values per point, as (M, columns) float32.
+
+    `columns` must be an int >= 1 (a float such as 2.7 is refused rather than truncated to 2)."""
+    cols = as_count(columns, "columns")
     from .. import _core
 
-    return _core.read_bin(_path(path), int(columns))
+    return _core.read_bin(_path(path), cols)
 
 
 def read_nuscenes_bin(path: str | os.PathLike) -> np.ndarray:
