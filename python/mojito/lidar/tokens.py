@@ -81,6 +81,8 @@ def pillar_group(
     descending, ties by cell index), or all non-empty ones in cell order then padding; N points each (random
     subset without replacement, or cyclic repeats below N). Features by name: x y z dx dy dz c<k>.
     The same int seed gives the same tokens; None draws fresh randomness. Torch in gives torch out.
+    Limits (ValueError beyond them, before anything is allocated): range bounds within +-1e38 and cells of
+    at least FLT_MIN, at most 2^24 grid cells, K * N * F at most 2^27 values (512 MiB of float32).
     """
     cloud = as_cloud(points)
     from .. import _core
@@ -109,6 +111,7 @@ def pillar_group_batch(
     seeds: one int per cloud (cloud i gets exactly pillar_group(clouds[i], seed=seeds[i])), or one int from
     which per-cloud seeds are derived, or None for fresh randomness. num_threads: None = all cores. The
     result for given seeds does not depend on num_threads. Torch output if the first cloud is a tensor.
+    The options are checked even for an empty batch, and B * K * N * F is capped like K * N * F.
     """
     if isinstance(clouds, np.ndarray):
         if clouds.ndim != 3:
@@ -144,7 +147,8 @@ def fps_knn_group(
     points (G, S, 3) offsets; centers (G, 3) centre xyz; cells = the centre's row in the input; counts =
     group_size (fewer only for tiny clouds); mask True (False only for padding when the cloud has fewer than
     G valid points). FPS starts at the first valid row as pointnet2 does (seed=None), or at a seeded random
-    row. Non-finite rows are ignored.
+    row. Non-finite rows are ignored; a finite |coordinate| above 1e18 (whose float32 squared distances
+    would overflow) raises ValueError, as does G * S * 3 above 2^27 values.
     """
     cloud = as_cloud(points)
     from .. import _core
