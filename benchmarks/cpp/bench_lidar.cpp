@@ -149,6 +149,7 @@ void BM_ReadPcd(benchmark::State& st, const std::string& encoding) {
 }
 BENCHMARK_CAPTURE(BM_ReadPcd, binary, std::string("binary"))->Unit(benchmark::kMillisecond);
 BENCHMARK_CAPTURE(BM_ReadPcd, binary_compressed, std::string("binary_compressed"))->Unit(benchmark::kMillisecond);
+BENCHMARK_CAPTURE(BM_ReadPcd, ascii, std::string("ascii"))->Unit(benchmark::kMillisecond);
 
 }  // namespace
 
