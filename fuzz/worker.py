@@ -5,8 +5,9 @@ and end to the runner on a pipe, so that the runner knows which input a crash or
 
 Protocol (one line each, on file descriptor FD): "S i" before input i, then "D i" when it returned, "R i"
 when it raised one of the target's expected exceptions (refused), "X i TYPE" after any other exception (its
-traceback is written beside the input as <input>.traceback). The address space is limited to $MOJITO_FUZZ_RLIMIT_AS bytes (0: none),
-except under AddressSanitizer, which reserves terabytes of shadow memory and limits allocations itself.
+traceback is written beside the input as <input>.traceback). The address space is limited to
+$MOJITO_FUZZ_RLIMIT_AS bytes (0: none), except under AddressSanitizer, which reserves terabytes of shadow
+memory and limits allocations itself.
 """
 
 from __future__ import annotations

@@ -57,11 +57,12 @@ struct PcdHeader {
   std::uint64_t columns() const;
 };
 
-/// Parses the header at the start of `text`, the file's first bytes (`whole_file`: all of them; otherwise a
-/// last line without its newline may go on and is not read). Lines: empty ones and '#' comments are skipped; a line of only whitespace, an
-/// unknown or repeated key, a malformed value, FIELDS/SIZE/TYPE/COUNT of different lengths, a missing
-/// FIELDS/SIZE/TYPE/WIDTH/DATA or POINTS != WIDTH x HEIGHT throw std::invalid_argument saying what was
-/// wrong (without the file name; the reader adds it). DATA ends the header.
+/// Parses the header at the start of `text`, the file's first bytes (`whole_file`: all of them; otherwise
+/// a last line without its newline may go on and is not read). Empty lines and '#' comments are skipped; a
+/// line of only whitespace, an unknown or repeated key, a malformed value, FIELDS/SIZE/TYPE/COUNT of
+/// different lengths, a missing FIELDS/SIZE/TYPE/WIDTH/DATA or POINTS != WIDTH x HEIGHT throw
+/// std::invalid_argument saying what was wrong (without the file name; the reader adds it). DATA ends the
+/// header.
 PcdHeader parse_pcd_header(std::string_view text, bool whole_file = true);
 
 }  // namespace mojito::lidar

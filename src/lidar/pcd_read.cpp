@@ -144,8 +144,9 @@ bool parse_value(std::string_view tok, S& out) {
     }
     double d = 0;
     const auto [q, ec2] = std::from_chars(b, e, d);
-    // bounds as doubles: lowest() is a power of two (exact), max() + 1 = 2^bits (exact, an open bound)
-    const double lo = double(std::numeric_limits<S>::lowest()), hi = 2.0 * (double(std::numeric_limits<S>::max() / 2) + 1);
+    // bounds as doubles: lowest() is 0 or -2^(bits-1) (exact), max() + 1 = 2^bits (exact, an open bound)
+    const double lo = double(std::numeric_limits<S>::lowest());
+    const double hi = 2.0 * (double(std::numeric_limits<S>::max() / 2) + 1);
     if (ec2 != std::errc() || q != e || !(d >= lo && d < hi) || d != std::trunc(d)) return false;
     out = static_cast<S>(d);
     return true;
