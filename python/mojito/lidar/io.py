@@ -1,5 +1,5 @@
-"""Point-cloud files: PCD (through PCL: ascii, binary, binary_compressed, any field type), nuScenes and
-KITTI raw `.bin` scans, and `read_lidar` choosing by file name."""
+"""Point-cloud files: PCD (ascii, binary, binary_compressed, any field type; read by our checked C++ reader,
+written through PCL), nuScenes and KITTI raw `.bin` scans, and `read_lidar` choosing by file name."""
 
 from __future__ import annotations
 
@@ -9,7 +9,7 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from ._arrays import is_torch
+from ._arrays import as_count, is_torch
 
 NUSCENES_FIELDS = ("x", "y", "z", "intensity", "ring")
 KITTI_FIELDS = ("x", "y", "z", "reflectance")
@@ -36,7 +36,9 @@ def read_pcd(path: str | os.PathLike, *, dtype: Any = np.float32) -> tuple[np.nd
     """A PCD file as an (M, F) array (float32, or float64 for exact 32-bit integer fields) and its field names.
 
     M = WIDTH*HEIGHT (organised clouds keep their NaN points); a field of COUNT n becomes n columns
-    name_0..name_{n-1}. Missing, corrupt or truncated files raise ValueError.
+    name_0..name_{n-1}. Missing, corrupt or truncated files raise ValueError (LidarFileNotFoundError for a
+    missing one). The header is read strictly, so that no header means two things: a repeated key, a line of
+    only whitespace, a malformed value or a size the file cannot hold is an error naming what was wrong.
     """
     dt = np.dtype(dtype)
     if dt not in (np.float32, np.float64):
@@ -72,10 +74,13 @@ def write_pcd(path: str | os.PathLike, points: Any, fields: Sequence[str], *, en
 
 
 def read_bin(path: str | os.PathLike, columns: int) -> np.ndarray:
-    """A headerless little-endian float32 scan with `columns` values per point, as (M, columns) float32."""
+    """A headerless little-endian float32 scan with `columns` values per point, as (M, columns) float32.
+
+    `columns` must be an int >= 1 (a float such as 2.7 is refused rather than truncated to 2)."""
+    cols = as_count(columns, "columns")
     from .. import _core
 
-    return _core.read_bin(_path(path), int(columns))
+    return _core.read_bin(_path(path), cols)
 
 
 def read_nuscenes_bin(path: str | os.PathLike) -> np.ndarray:
