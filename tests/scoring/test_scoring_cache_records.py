@@ -16,7 +16,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from mojito.scoring import ScoringScene, UnsafeCacheError, load_metric_cache
-from mojito._pickle import loads
+from mojito.safe_pickle import loads
 from mojito.scoring.metric_cache import unpickle as U
 from mojito.scoring.metric_cache import wkb as W
 from mojito.scoring.scene import PolygonSet

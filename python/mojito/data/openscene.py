@@ -17,7 +17,7 @@ from typing import Iterable, Sequence
 import numpy as np
 from PIL import Image
 
-from mojito._pickle import read_pickle_file
+from mojito.safe_pickle import read_pickle_file
 from mojito.geometry import to_local
 
 LIDAR_FIELDS = ("x", "y", "z", "intensity", "ring", "lidar_info")  # NAVSIM LidarIndex order

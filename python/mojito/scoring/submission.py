@@ -11,7 +11,7 @@ from typing import Any
 
 import numpy as np
 
-from mojito._pickle import read_pickle_file
+from mojito.safe_pickle import read_pickle_file
 
 
 class _Trajectory:

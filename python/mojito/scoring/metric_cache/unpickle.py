@@ -1,6 +1,6 @@
 """What a NAVSIM metric cache may construct: every class such a file contains, mapped to an inert stand-in
 (a record of attributes, no behaviour), and a lazy WKB holder standing in for `shapely.io.from_wkb`. The
-file is read by `mojito._pickle` (numpy's arrays by its own checked builders); any other global is refused
+file is read by `mojito.safe_pickle` (numpy's arrays by its own checked builders); any other global is refused
 with `UnsafeCacheError`: a pickle is a program.
 """
 
@@ -11,7 +11,7 @@ import gc
 from pathlib import Path
 from typing import Any
 
-from mojito._pickle import UnsafePickleError, read_pickle_file
+from mojito.safe_pickle import UnsafePickleError, read_pickle_file
 
 UnsafeCacheError = UnsafePickleError  # the name this reader has always raised
 

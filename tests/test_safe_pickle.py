@@ -1,4 +1,4 @@
-"""mojito._pickle, the one restricted unpickler of metric caches, logs and submissions.
+"""mojito.safe_pickle, the one restricted unpickler of metric caches, logs and submissions.
 
 Round trips against `pickle.loads` of trusted data (every supported dtype, byte order and layout, scalars,
 object arrays, protocols 2 to 5, numpy 1 and numpy 2 module paths); each hostile reproducer in its own
@@ -25,8 +25,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-import mojito._pickle as P
-from mojito._pickle import UnsafePickleError, loads, read_pickle_file
+import mojito.safe_pickle as P
+from mojito.safe_pickle import UnsafePickleError, loads, read_pickle_file
 
 PROTOCOLS = (2, 3, 4, 5)
 DTYPES = ["?", "i1", "u1", "S4", "<i2", ">i2", "<i4", ">i4", "<i8", ">i8", "<u2", ">u2", "<u4", ">u4", "<u8",
@@ -219,7 +219,7 @@ _CHILD = """
 import resource, sys, time
 resource.setrlimit(resource.RLIMIT_AS, (3 << 30, 3 << 30))
 import pickle
-from mojito._pickle import loads, read_pickle_file
+from mojito.safe_pickle import loads, read_pickle_file
 data = sys.stdin.buffer.read()
 t = time.perf_counter()
 try:
@@ -541,7 +541,7 @@ _FLIPS = """
 import json, lzma, random, resource, sys, types
 resource.setrlimit(resource.RLIMIT_AS, (3 << 30, 3 << 30))
 from mojito.scoring.metric_cache.unpickle import cache_globals
-from mojito._pickle import loads, read_pickle_file
+from mojito.safe_pickle import loads, read_pickle_file
 allowed = cache_globals()
 path, tmp = sys.argv[1], sys.argv[2]
 packed = open(path, "rb").read()
