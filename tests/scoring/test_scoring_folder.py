@@ -118,3 +118,51 @@ def test_scene_file_folder(folder, tmp_path: Path) -> None:
     for cid in ("vis_001", "vis_013"):
         c = cases[cid]
         assert by_token[c["token"]].metrics["score"] == pytest.approx(c["v2"]["score"], abs=1e-6)
+
+
+def test_jobs_give_the_same_csv_over_every_official_case(shared, tmp_path: Path) -> None:
+    """All 48 official cases (v1 and v2 caches) in one NAVSIM-layout folder: `--jobs 2` writes the CSV that
+    `--jobs 1` writes."""
+    vectors = shared / "navsim_vectors"
+    cases = json.loads((vectors / "cases.json").read_text())
+    root, trajs = tmp_path / "cache", {}
+    for c in cases:
+        for version, rel in c["files"].items():
+            d = root / f"{c['log_name']}_{version}" / "unknown" / f"{c['token']}{version}"
+            d.mkdir(parents=True)
+            shutil.copy(vectors / rel, d / "metric_cache.pkl")
+            trajs[f"{c['token']}{version}"] = np.asarray(c["trajectory"]["poses"])
+    np.savez(tmp_path / "t.npz", **trajs)
+    outs = []
+    for jobs in ("1", "2"):
+        out = tmp_path / f"scores{jobs}.csv"
+        assert main(["score", str(root), str(tmp_path / "t.npz"), "--out", str(out), "--no-progress",
+                     "--jobs", jobs]) in (0, 1)
+        outs.append(out.read_bytes())
+    assert outs[0] == outs[1] and outs[0].count(b"\n") == len(trajs) + 1
+
+
+def test_two_stage_scenes_are_refused_unless_first_stage_only(folder, tmp_path: Path, capsys) -> None:
+    from mojito.scoring import load_metric_cache, save_scene
+
+    root, trajs, cases = folder
+    scenes = tmp_path / "scenes"
+    scenes.mkdir()
+    for i, (token, path) in enumerate(sorted((p.parent.name, p) for p in root.glob("*/*/*/metric_cache.pkl"))):
+        scene = load_metric_cache(path)
+        if i == 0:
+            scene.scene_type = 1  # a SYNTHETIC (second-stage) scene, as navhard caches hold
+            synthetic = token
+        save_scene(scene, scenes / f"{token}.npz")
+    np.savez(tmp_path / "t.npz", **trajs)
+    with pytest.raises(ValueError, match="two-stage"):
+        score_folder(scenes, trajs, version=None, interval=0.5, progress=False)
+    rows = score_folder(scenes, trajs, version=None, interval=0.5, progress=False, first_stage_only=True)
+    left_out = [r for r in rows if r.token == synthetic]
+    assert len(left_out) == 1 and not left_out[0].valid and "first-stage-only" in left_out[0].reason
+    assert sum(r.valid for r in rows) == len(trajs) - 1
+    out = tmp_path / "s.csv"
+    assert main(["score", str(scenes), str(tmp_path / "t.npz"), "--out", str(out), "--no-progress"]) == 2
+    assert "two-stage" in capsys.readouterr().err
+    main(["score", str(scenes), str(tmp_path / "t.npz"), "--out", str(out), "--no-progress", "--first-stage-only"])
+    assert "first stage only" in capsys.readouterr().out

@@ -13,9 +13,10 @@ from pathlib import Path
 from mojito.agents import DISPLAY_NAMES, ConstantVelocityAgent, Planner, agent_kind, load_checkpoint_model
 from mojito.data.openscene import scene_filter
 from mojito.data.split import Split
-from mojito.eval.evaluate import evaluate, write_csv
-from mojito.eval.scenes import eval_scenes
+from mojito.eval.evaluate import evaluate, plan_scenes, score_plans, write_csv
+from mojito.eval.scenes import EvalScene, eval_scenes
 from mojito.report.tables import agent_table
+from mojito.scoring.submission import FORMATS, write_submission
 
 
 def load_planner(agent: str, checkpoint: str | None, device: str = "cpu") -> tuple[Planner, str]:
@@ -46,6 +47,16 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--max-scenes", type=int, default=None, help="at most this many scenes of the filter")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--device", default="cpu")
+    sub = parser.add_argument_group("NAVSIM submission (for splits without ground truth: private test, warmup)")
+    sub.add_argument("--submission", type=Path, default=None,
+                     help="also write NAVSIM's submission pickle of every scene's plan here (never overwritten)")
+    sub.add_argument("--submission-format", choices=FORMATS, default="v2",
+                     help="v2: first / second stage (NAVSIM v2.1+); v1: one predictions list (v1.1, v2.0)")
+    sub.add_argument("--team-name", default="", help="submission metadata")
+    sub.add_argument("--authors", action="append", default=None, help="submission metadata (repeatable)")
+    sub.add_argument("--email", default="", help="submission metadata")
+    sub.add_argument("--institution", default="", help="submission metadata")
+    sub.add_argument("--country", default="", help="submission metadata (\"country / region\")")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -53,16 +64,35 @@ def run(args: argparse.Namespace) -> int:
     planner, name = load_planner(args.agent, args.checkpoint, args.device)
     split = Split(args.data, args.split, metric_cache=args.metric_cache,
                   scene_filter=scene_filter(args.scene_filter, max_scenes=args.max_scenes))
-    scenes = eval_scenes(split, getattr(planner, "config", None), limit=args.limit)
-    if not scenes:
-        raise ValueError(f"no scenes to evaluate in split {args.split!r} of {args.data}")
-    result = evaluate(planner, scenes, name, batch_size=args.batch_size, num_samples=args.num_samples,
-                      steps=args.steps, seed=args.seed, device=args.device)
+    model_config = getattr(planner, "config", None)
+    plan_kwargs = dict(batch_size=args.batch_size, num_samples=args.num_samples, steps=args.steps, seed=args.seed,
+                       device=args.device)
+    if args.submission is None:
+        scenes = eval_scenes(split, model_config, limit=args.limit)
+        result = evaluate(planner, scenes, name, **plan_kwargs)
+    else:  # every scene of the split is planned once; those with a scoring scene are also scored
+        if args.submission.exists():
+            raise ValueError(f"{args.submission} exists; choose another path (a submission is never overwritten)")
+        tokens = split.tokens[: args.limit] if args.limit else split.tokens
+        feats = split.features(model_config, tokens)
+        planned = [EvalScene(t, {k: v for k, v in feats[i].items() if k != "token"}, None)
+                   for i, t in enumerate(feats.tokens)]
+        plans = plan_scenes(planner, planned, **plan_kwargs)
+        write_submission(args.submission, plans, team_name=args.team_name, authors=args.authors or [],
+                         email=args.email, institution=args.institution, country=args.country,
+                         format=args.submission_format)
+        print(f"submission: {args.submission} ({len(plans)} scenes, format {args.submission_format})")
+        scored = [EvalScene(s.token, s.features, split.scoring_scene(s.token)) for s in planned
+                  if split.has_scoring_scene(s.token)]
+        if not scored:
+            print(f"no scoring scenes in {split.scoring_source}: nothing to score")
+            return 0
+        result = score_plans(scored, plans, name)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     write_csv(result, out / "scenes.csv")
-    text = f"## NAVSIM v1.1 (PDMS)\n\n{agent_table([result], 'v1')}\n\n## NAVSIM v2 (EPDMS)\n\n{agent_table([result], 'v2')}\n"
-    (out / "table.md").write_text(text)
+    v1, v2 = agent_table([result], "v1"), agent_table([result], "v2")
+    (out / "table.md").write_text(f"## NAVSIM v1.1 (PDMS)\n\n{v1}\n\n## NAVSIM v2 (EPDMS)\n\n{v2}\n")
     print(agent_table([result], "v1", markdown=False))
     print()
     print(agent_table([result], "v2", markdown=False))

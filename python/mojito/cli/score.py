@@ -12,6 +12,7 @@ the aggregate table (mean over valid scenes).
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 from pathlib import Path
 
@@ -26,6 +27,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--out", type=Path, default=Path("pdm_scores.csv"), help="per-scene CSV to write")
     p.add_argument("--interval", type=float, default=0.5,
                    help="seconds between trajectory poses (default 0.5; a submission's own sampling wins)")
+    p.add_argument("--jobs", type=int, default=os.cpu_count() or 1,
+                   help="processes scoring scenes at once (default: every core; the results do not depend on it)")
+    p.add_argument("--first-stage-only", action="store_true",
+                   help="for a two-stage (navhard) cache: score only its ORIGINAL scenes, leaving out the synthetic "
+                        "second stage (reactive traffic and the two-stage aggregation are not implemented)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
@@ -36,14 +42,16 @@ def run(args: argparse.Namespace) -> int:
         intervals: dict[str, float] = {}
         trajectories = load_trajectories(args.trajectories, intervals)
         rows = score_folder(args.scenes, trajectories, version=args.version, interval=args.interval,
-                            progress=not args.no_progress, intervals=intervals)  # fmt: skip
+                            progress=not args.no_progress, intervals=intervals, jobs=args.jobs,
+                            first_stage_only=args.first_stage_only)
     except ValueError as err:
         print(f"mojito score: {err}", file=sys.stderr)
         return 2
     cols = write_csv(rows, args.out)
     agg = aggregate(rows, cols)
     valid = sum(r.valid for r in rows)
-    print(f"scored {valid} of {len(rows)} scenes -> {args.out}")
+    stage = " (first stage only: the ORIGINAL scenes of a two-stage cache)" if args.first_stage_only else ""
+    print(f"scored {valid} of {len(rows)} scenes{stage} -> {args.out}")
     for r in rows:
         if not r.valid:
             print(f"  FAILED {r.token}: {r.reason}", file=sys.stderr)

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import csv
 import math
+from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -38,6 +39,8 @@ def _load(path: Path) -> ScoringScene:
 
 @dataclass
 class Row:
+    """One scene's result: its sub-metrics when `valid`, else the reason it was not scored."""
+
     token: str
     log_name: str = ""
     timepoint_us: int = 0
@@ -45,40 +48,65 @@ class Row:
     reason: str = ""
     metrics: dict = field(default_factory=dict)
     states: np.ndarray | None = None
-    original: bool = True
+    original: bool = True  # NAVSIM's SceneFrameType ORIGINAL (False: a synthetic, second-stage scene)
     version: str = ""
 
 
+TWO_STAGE = ("the scenes include SYNTHETIC (second-stage) scenes of NAVSIM's two-stage protocol (navhard): their "
+             "reactive IDM traffic and the two-stage aggregation are not implemented here, so the result would not "
+             "be NAVSIM's; pass --first-stage-only to score just the ORIGINAL scenes (labelled as such)")
+
+
+def _score_one(job: tuple) -> Row:
+    """Score one scene file (a worker's unit); every failure is the row's reason."""
+    token, path, poses, version, interval = job
+    row = Row(token)
+    try:
+        scene = _load(path)
+        row.log_name, row.timepoint_us, row.original = scene.log_name, scene.timepoint_us, scene.scene_type == 0
+        if poses is None:
+            row.reason = "no trajectory for this token"
+            return row
+        row.version = version or scene.version
+        res = pdm_score(scene, poses, version=version, interval=interval, details=True)
+        row.states = res.pop("debug")["simulated_states"]
+        row.metrics, row.valid = res, True
+    except Exception as err:  # noqa: BLE001 - every failure is reported per scene, never dropped
+        row.reason = f"{type(err).__name__}: {err}"
+    return row
+
+
 def score_folder(scenes_root: Path, trajectories: dict[str, np.ndarray], *, version: str | None, interval: float,
-                 progress: bool = True, intervals: dict[str, float] | None = None) -> list[Row]:  # fmt: skip
-    """Scores every scene; failures become invalid rows with the reason. v2 rows get one-stage EC.
-    `intervals` overrides `interval` per token (a submission's own trajectory sampling)."""
+                 progress: bool = True, intervals: dict[str, float] | None = None, jobs: int = 1,
+                 first_stage_only: bool = False) -> list[Row]:
+    """Scores every scene (in `jobs` processes; the rows do not depend on it); failures become invalid rows
+    with the reason. v2 rows get one-stage EC. `intervals` overrides `interval` per token (a submission's own
+    trajectory sampling). Synthetic (two-stage) scenes are refused unless `first_stage_only` leaves them out."""
+    from tqdm import tqdm
+
+    if not isinstance(jobs, int) or jobs < 1:
+        raise ValueError(f"jobs must be a positive integer, got {jobs!r}")
     intervals = intervals or {}
     files = scene_files(scenes_root)
+    work = [(token, path, trajectories.get(token), version, intervals.get(token, interval)) for token, path in files]
+    bar = tqdm(total=len(work), desc="scoring", unit="scene", disable=not progress)
     rows: list[Row] = []
-    try:
-        from tqdm import tqdm
-
-        it = tqdm(files, desc="scoring", unit="scene", disable=not progress)
-    except ImportError:  # tqdm is a dependency, but scoring should not need it
-        it = files
-    for token, path in it:
-        row = Row(token)
-        rows.append(row)
-        if token not in trajectories:
-            row.reason = "no trajectory for this token"
-            continue
-        try:
-            scene = _load(path)
-            row.log_name, row.timepoint_us, row.original = scene.log_name, scene.timepoint_us, scene.scene_type == 0
-            row.version = version or scene.version
-            res = pdm_score(scene, trajectories[token], version=version, interval=intervals.get(token, interval),
-                            details=True)  # fmt: skip
-            row.states = res.pop("debug")["simulated_states"]
-            row.metrics, row.valid = res, True
-            scene.__dict__.pop("_prepared", None)  # free the C++ scene
-        except Exception as err:  # noqa: BLE001 - every failure is reported per scene, never dropped
-            row.reason = f"{type(err).__name__}: {err}"
+    if jobs == 1 or len(work) < 2:
+        for job in work:
+            rows.append(_score_one(job))
+            bar.update()
+    else:
+        with ProcessPoolExecutor(min(jobs, len(work))) as pool:
+            for row in pool.map(_score_one, work, chunksize=max(1, len(work) // (8 * jobs))):
+                rows.append(row)
+                bar.update()
+    bar.close()
+    synthetic = [r for r in rows if not r.original]
+    if synthetic and not first_stage_only:
+        raise ValueError(f"{scenes_root}: {len(synthetic)} of {len(rows)} {TWO_STAGE}")
+    for r in synthetic:
+        r.valid, r.metrics, r.states = False, {}, None
+        r.reason = "synthetic (second-stage) scene: left out by --first-stage-only"
     _one_stage_extended_comfort(rows)
     missing = set(trajectories) - {t for t, _ in files}
     for token in sorted(missing):

@@ -297,7 +297,8 @@ def _states(world: World, steps: np.ndarray) -> np.ndarray:
 def scoring_scene(
     world: World, frames: list[dict], current: int, num_steps: int = 51, pdm_steps: int = 51
 ) -> ScoringScene:
-    """The `ScoringScene` (NAVSIM v2 layout, scene type SYNTHETIC) of the scene whose current frame is `current`.
+    """The `ScoringScene` (NAVSIM v2 layout, scene type ORIGINAL: a frame of its log, as NAVSIM's one-stage
+    scenes are) of the scene whose current frame is `current`.
 
     Agents are the world's exact 10 Hz tracks; the PDM-Closed reference (the EP normaliser) is the expert's
     own 10 Hz rollout; the human trajectory is the expert's logged 8-pose future.
@@ -348,7 +349,7 @@ def scoring_scene(
         log_name=world.name,
         timepoint_us=int(frame["timestamp"]),
         version="v2",
-        scene_type=SCENE_TYPES["SYNTHETIC"],
+        scene_type=SCENE_TYPES["ORIGINAL"],
         ego_state=ego_state,
         pdm_states=_states(world, np.arange(t0, t0 + pdm_steps)),
         pdm_times_us=frame["timestamp"] + STEP_US * np.arange(pdm_steps, dtype=np.int64),
