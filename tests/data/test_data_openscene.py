@@ -416,3 +416,48 @@ def test_data_cache_reads_a_navsim_split_file(world, tmp_path, capsys):
     assert main(["data", "cache", "--data", str(world), "--split", SPLIT, "--out", str(tmp_path / "c"),
                  "--preset", "tiny", "--scene-filter", str(split_file), "--max-scenes", "1", "--workers", "1"]) == 0
     assert "0 built, 1 reused, 0 skipped of 1 scenes" in capsys.readouterr().out
+
+
+def test_a_released_openscene_log_reads_with_navsims_tokens_windows_commands_and_poses(world, tmp_path):
+    """A log as OpenScene's converter writes it (pickle.HIGHEST_PROTOCOL, numpy arrays inside), with a few
+    degrees of pitch and roll in every pose: NAVSIM's tokens, windows and commands, and poses whose headings
+    are pyquaternion's (NAVSIM's reader) to 1e-12."""
+    pyquaternion = pytest.importorskip("pyquaternion")
+    import pickle
+    import shutil
+
+    root = tmp_path / "openscene"
+    shutil.copytree(world / "sensor_blobs", root / "sensor_blobs")
+    (root / "navsim_logs" / SPLIT).mkdir(parents=True)
+    rng = np.random.default_rng(3)
+    originals = {}
+    for log in sorted((world / "navsim_logs" / SPLIT).glob("*.pkl")):
+        frames = load_log(log)
+        for f in frames:
+            w, x, y, z = f["ego2global_rotation"]
+            yaw = 2 * np.arctan2(z, w)
+            q = pyquaternion.Quaternion(axis=[0, 0, 1], angle=yaw) \
+                * pyquaternion.Quaternion(axis=[0, 1, 0], angle=rng.uniform(-0.06, 0.06)) \
+                * pyquaternion.Quaternion(axis=[1, 0, 0], angle=rng.uniform(-0.06, 0.06))
+            f["ego2global_rotation"] = np.array(q.elements)
+            f["can_bus"] = np.asarray(f["can_bus"], dtype=np.float64)
+        originals[log.stem] = frames
+        (root / "navsim_logs" / SPLIT / log.name).write_bytes(pickle.dumps(frames, protocol=pickle.HIGHEST_PROTOCOL))
+    assert pickle.HIGHEST_PROTOCOL == 5 and b"_frombuffer" in (root / "navsim_logs" / SPLIT / log.name).read_bytes()
+    loader = SceneLoader(root, SPLIT, SceneFilter())  # NAVSIM's defaults: 4 + 10 frames, non-overlapping windows
+    want_tokens = []
+    for name, frames in originals.items():
+        for start in range(0, len(frames) - 14 + 1, 14):
+            want_tokens.append(frames[start + 3]["token"])
+    assert loader.tokens == want_tokens
+    from mojito.data.openscene import frame_pose
+
+    for token in loader.tokens:
+        scene = loader[token]
+        yaws = [pyquaternion.Quaternion(*f["ego2global_rotation"]).yaw_pitch_roll[0] for f in scene.frames]
+        for f, want in zip(scene.frames, yaws):
+            pose = frame_pose(f)
+            assert abs(pose[2] - want) <= 1e-12
+            assert pose[:2].tolist() == [float(f["ego2global_translation"][0]), float(f["ego2global_translation"][1])]
+        np.testing.assert_array_equal(scene.status_vector()[:4], np.asarray(scene.current["driving_command"]))
+        assert scene.future_trajectory().shape == (8, 3)

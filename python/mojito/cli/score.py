@@ -6,7 +6,8 @@ Inputs:
 - trajectories: `.npz` with one (T, 3) array per token (key = token), or NAVSIM's submission pickle.
 
 Output: a per-scene CSV with every sub-metric (failed scenes as rows with `valid` = False and the reason) and
-the aggregate table (mean over valid scenes).
+the aggregate table (mean over valid scenes). v1 numbers are NAVSIM v1.1's (tag v1.1, 0811876); v2 numbers are
+NAVSIM main's with the human-filter fix (359c7f7; tag v2.2 points at it since its re-tag), one-stage.
 """
 
 from __future__ import annotations
@@ -23,7 +24,9 @@ from mojito.scoring.submission import load_trajectories
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("scenes", type=Path, help="metric-cache folder, scene-file folder, or one cache / scene file")
     p.add_argument("trajectories", type=Path, help="trajectories: .npz (token -> (T, 3)) or a NAVSIM submission .pkl")
-    p.add_argument("--version", choices=("v1", "v2"), default=None, help="scoring version (default: from each cache)")
+    p.add_argument("--version", choices=("v1", "v2"), default=None,
+                   help="scoring version (default: from each cache): v1 = NAVSIM v1.1 (0811876), v2 = NAVSIM main "
+                        "with the human-filter fix (359c7f7), one-stage")
     p.add_argument("--out", type=Path, default=Path("pdm_scores.csv"), help="per-scene CSV to write")
     p.add_argument("--interval", type=float, default=0.5,
                    help="seconds between trajectory poses (default 0.5; a submission's own sampling wins)")
