@@ -171,11 +171,12 @@ def test_camera_sees_sky_ground_and_a_box_where_it_projects():
     np.testing.assert_allclose(img[-1, 5].astype(float), MATERIALS[2][0], atol=3)  # asphalt below
 
 
-def test_synth_output_is_byte_reproducible(tmp_path):
+@pytest.mark.parametrize("world", [WorldConfig(num_frames=14), WorldConfig.v2(num_frames=14)], ids=["v1", "v2"])
+def test_synth_output_is_byte_reproducible(tmp_path, world):
     from mojito.synth.writer import synthesize
 
     cfg = SynthConfig(logs=1, seed=11, width=64, height=36, workers=1, ground_res=0.5, sensor_frames="all",
-                      world=WorldConfig(num_frames=14))  # fmt: skip
+                      world=world)  # fmt: skip
     files = {}
     for run in ("a", "b"):
         synthesize(tmp_path / run, cfg, progress=False)

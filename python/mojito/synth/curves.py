@@ -82,15 +82,22 @@ def integrate_curvature(
     return np.stack([x, y], axis=1)
 
 
-def curvy_profile(rng: np.random.Generator, length: float, ds: float, curvy: float) -> np.ndarray:
-    """A curvature profile: straights and arcs (radius 70-250 m) joined by linear ramps (clothoid transitions)."""
+def curvy_profile(rng: np.random.Generator, length: float, ds: float, curvy: float,
+                  radius: tuple[float, float] = (70.0, 250.0), transition: tuple[float, float] = (15.0, 30.0),
+                  max_turn: float = np.inf) -> np.ndarray:
+    """A curvature profile: straights and arcs (radius in `radius` m, each turning at most `max_turn` rad) joined
+    by linear ramps of `transition` m (clothoids)."""
     n = int(length / ds)
     kappa = np.zeros(n)
     i = int(rng.uniform(10, 40) / ds)
     while i < n:
         if rng.random() < curvy:
-            k = rng.choice([-1, 1]) / rng.uniform(70.0, 250.0)
-            ramp, hold = int(rng.uniform(15, 30) / ds), int(rng.uniform(15, 60) / ds)
+            sign = rng.choice([-1, 1])
+            r = rng.uniform(*radius)
+            k = sign / r
+            ramp_m, hold_m = rng.uniform(*transition), rng.uniform(15, 60)
+            hold_m = min(hold_m, max(0.0, max_turn * r - ramp_m))  # an arc with its two ramps turns hold/r + ramp/r
+            ramp, hold = int(ramp_m / ds), int(hold_m / ds)
             prof = np.r_[np.linspace(0, k, ramp), np.full(hold, k), np.linspace(k, 0, ramp)]
             m = min(len(prof), n - i)
             kappa[i : i + m] = prof[:m]

@@ -130,6 +130,15 @@ class Junction:
         return self.road.crosswalks[-1]
 
 
+@dataclass(frozen=True)
+class Bends:
+    """The approach road's arcs: radius range (m), clothoid transition length range (m), largest turn (rad)."""
+
+    radius: tuple[float, float] = (70.0, 250.0)
+    transition: tuple[float, float] = (15.0, 30.0)
+    max_turn: float = np.inf
+
+
 @dataclass
 class Route:
     """The ego's way through the junction: its approach lane, a connector and an exit lane, as one path."""
@@ -149,24 +158,32 @@ def build_junction(
     speed_limit: tuple[float, float],
     curvy: float,
     p_three_way: float,
+    bends: "Bends | None" = None,
+    skew: float = 0.12,
+    corner: float = 0.0,
 ) -> Junction:
     """The map of one log: lane width, speed limit and lane counts drawn, the approach (curved with probability
-    `curvy` after each straight) ending at the junction, the exits (one dropped with probability `p_three_way`,
-    never `turn`), the connectors and the intersection."""
+    `curvy` after each straight, its arcs as `bends` says) ending at the junction, the exits (one dropped with
+    probability `p_three_way`, never `turn`; each up to `skew` rad off square), the connectors and the
+    intersection, `corner` m larger than the lanes need (wider turns)."""
     road = RoadMap()
+    bends = bends or Bends()
     w = rng.uniform(*lane_width)
     limit = rng.uniform(*speed_limit)
     n_fwd = int(rng.choice([1, 2, 3], p=[0.35, 0.4, 0.25]))
     n_back = int(rng.choice([0, 1, 2], p=[0.2, 0.5, 0.3]))
 
-    # Approach road: a curvature profile integrated, then placed so it ends at the junction mouth.
-    kappa = curvy_profile(rng, rng.uniform(160.0, 260.0), STEP, curvy)
+    # Approach road: a curvature profile integrated, then placed so it ends at the junction mouth. Its tightest
+    # arc keeps the inner roadside, sidewalk and buildings clear of the bend's centre.
+    r_min = max(bends.radius[0], (max(n_fwd, n_back) * w + 3.0) + 30.0)
+    kappa = curvy_profile(rng, rng.uniform(160.0, 260.0), STEP, curvy, (r_min, max(r_min, bends.radius[1])),
+                          bends.transition, bends.max_turn)  # fmt: skip
     kappa[-int(25 / STEP) :] = 0.0  # straight into the junction
     pts = integrate_curvature(kappa, STEP)
     heading_in = rng.uniform(-np.pi, np.pi)
     end_dir = pts[-1] - pts[-2]
     pts = (pts - pts[-1]) @ rot2(heading_in - np.arctan2(end_dir[1], end_dir[0])).T
-    half = (n_fwd + n_back) * w + 7.0  # junction centre to each mouth: turn radii of 10-20 m
+    half = (n_fwd + n_back) * w + 7.0 + corner  # junction centre to each mouth: turn radii of 10-20 m (+ corner)
     mouth = np.zeros(2)  # where the approach ends
     centre = mouth + half * np.array([np.cos(heading_in), np.sin(heading_in)])
     shoulder = 3.0  # a parking strip beside the approach lanes
@@ -176,7 +193,7 @@ def build_junction(
     if rng.random() < p_three_way:
         exits.pop(rng.choice([k for k in exits if k != turn]))
     for name, rel in exits.items():
-        h = heading_in + rel + rng.uniform(-0.12, 0.12)
+        h = heading_in + rel + rng.uniform(-skew, skew)
         start = centre + half * np.array([np.cos(h), np.sin(h)])
         k2 = curvy_profile(rng, 160.0, STEP, 0.3)
         k2[: int(30 / STEP)] = 0.0
@@ -275,9 +292,12 @@ def scenery(rng: np.random.Generator, arms: dict[str, Arm]) -> list[Scenery]:
                 off = sign * (max(width, 1.0) + 4.5 + depth / 2 + rng.uniform(0, 3))
                 c = p[:2] + off * np.array([-np.sin(p[2]), np.cos(p[2])])
                 if rng.random() < 0.3:  # a tree: trunk-sized box with a green crown
-                    out.append((np.array([c[0], c[1], 2.5, p[2]]), np.array([2.5, 2.5, 5.0]), (40, 110, 40)))
+                    item = (np.array([c[0], c[1], 2.5, p[2]]), np.array([2.5, 2.5, 5.0]), (40, 110, 40))
                 else:
                     color = tuple(int(x) for x in rng.integers(90, 200, 3))
                     size = np.array([rng.uniform(8.0, 16.0), depth, rng.uniform(5.0, 18.0)])
-                    out.append((np.array([c[0], c[1], size[2] / 2, p[2]]), size, color))
+                    item = (np.array([c[0], c[1], size[2] / 2, p[2]]), size, color)
+                kappa = float(np.interp(s, arm.ref.s, arm.ref.curvature))
+                if kappa * off * (abs(off) + depth / 2) < 0.8 * abs(off):  # not past the centre of a tight bend
+                    out.append(item)
     return out

@@ -12,17 +12,19 @@ from __future__ import annotations
 import numpy as np
 
 from mojito.synth.curves import Curve
-from mojito.synth.traffic import DT, EGO_LENGTH, EGO_REAR_TO_CENTER, EGO_WIDTH, Follower, Traffic
+from mojito.synth.traffic import DT, EGO_BACK, EGO_LENGTH, EGO_REAR_TO_CENTER, EGO_WIDTH, Follower, Traffic
+
+DETOUR_WAIT = 14.0  # m: waiting for a gap, the ego stands this much farther back, room to pull out around the block
 
 
-def simulate(traffic: Traffic, steps: int, lat_accel: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def simulate(traffic: Traffic, steps: int, lat_accel: float) -> tuple[Curve, np.ndarray, np.ndarray, np.ndarray]:
     """Runs the traffic for `steps` steps, writing the tracks' poses and velocities and the light's state in
-    place; returns the ego's (T,) arc length on its path, speed and acceleration. `lat_accel` (m/s²) sets the
-    curvature speed limit."""
+    place; returns the ego's path (its route, or the route with a detour around a blocked lane) and its (T,)
+    arc length on that path, speed and acceleration. `lat_accel` (m/s²) sets the curvature speed limit."""
     tracks, followers, signal = traffic.tracks, traffic.followers, traffic.signal
     ego_s, ego_v, ego_a = np.zeros(steps), np.zeros(steps), np.zeros(steps)
     for f in followers:
-        f.v_limit = speed_limit_profile(f.path, f.v_max, lat_accel)
+        f.v_limit = speed_limit_profile(f.path, f.v_max, lat_accel * f.driver.curve)
     ego = followers[0]
     for t in range(steps):
         # 1. events triggered by the ego's distance
@@ -35,8 +37,10 @@ def simulate(traffic: Traffic, steps: int, lat_accel: float) -> tuple[np.ndarray
         fposes = [f.path.pose_at(f.s) for f in followers]
         objs = _object_boxes(traffic, fposes, t)
         owner = objs[:, 7].astype(int)
+        if ego.detour is not None and not ego.detour.committed:
+            _try_detour(traffic, objs[owner > 0], lat_accel)
         for k, f in enumerate(followers):
-            f.a = _acceleration(f, objs[owner != k], bool(signal.red[t]))
+            f.a = _acceleration(f, objs[owner != k], bool(signal.red[t]), t)
         # 3. record, then integrate
         for f, p in zip(followers, fposes):
             if f.track is None:
@@ -45,7 +49,45 @@ def simulate(traffic: Traffic, steps: int, lat_accel: float) -> tuple[np.ndarray
                 tracks[f.track].pose[t] = p
                 tracks[f.track].velocity[t] = f.v * np.array([np.cos(p[2]), np.sin(p[2])])
             f.advance()
-    return ego_s, ego_v, ego_a
+    return ego.path, ego_s, ego_v, ego_a
+
+
+def _smoothstep(x: np.ndarray) -> np.ndarray:
+    """The quintic 0 -> 1 ramp on [0, 1] (zero slope and curvature at both ends)."""
+    x = np.clip(x, 0.0, 1.0)
+    return x**3 * (10 - 15 * x + 6 * x**2)
+
+
+def _try_detour(traffic: Traffic, vehicles: np.ndarray, lat_accel: float) -> None:
+    """The ego's gap acceptance before its blocked lane: when the lane change fits before the block (its length
+    set by speed and the driver's curve comfort) and the lane beside is free from a safe gap behind to the block,
+    the ego's path becomes the route shifted into that lane past the block and back. `vehicles`: the other
+    followers' `_object_boxes` rows."""
+    ego, signal = traffic.followers[0], traffic.signal
+    det, drv = ego.detour, ego.driver
+    lat_limit = lat_accel * drv.curve
+    length = max(12.0, ego.v * np.sqrt(5.77 * det.width / (0.9 * lat_limit)))  # peak lateral accel 0.9 x limit
+    start = ego.s + 0.5
+    back = det.hi + EGO_BACK + 3.0  # the return starts with the rear bumper 3 m past the block
+    if start + length + ego.front + 2.0 > det.lo or back + 12.0 > det.latest:
+        return
+    if len(vehicles):
+        s_obj, lat = ego.path.project(vehicles[:, :2], ego.s - 80.0, det.hi + 20.0)
+        speed = np.hypot(vehicles[:, 5], vehicles[:, 6])
+        rel = s_obj - ego.s
+        beside = np.abs(lat - det.side * det.width) < det.width / 2 + 0.6
+        behind = -(8.0 + 3.0 * drv.headway * np.maximum(speed - ego.v, 0.0))
+        if np.any(beside & (rel > behind) & (rel < det.lo - ego.s + 5.0)):
+            return
+    path = ego.path
+    ret = min(length, det.latest - back)
+    d = det.side * det.width * (_smoothstep((path.s - start) / length) - _smoothstep((path.s - back) / ret))
+    stop_xy = [path.pose_at(x)[:2] for x in ego.stops]
+    ego.path = Curve.from_points(path.xy + d[:, None] * np.stack([-np.sin(path.heading), np.cos(path.heading)], 1))
+    ego.v_limit = speed_limit_profile(ego.path, ego.v_max, lat_limit)
+    ego.stops = [float(ego.path.project(xy)[0][0]) for xy in stop_xy]
+    signal.stop_s = ego.stops[0]
+    det.committed = True
 
 
 def speed_limit_profile(path: Curve, v_max: float, lat_accel: float, decel: float = 1.0) -> np.ndarray:
@@ -85,9 +127,10 @@ def _object_boxes(traffic: Traffic, fposes: list[np.ndarray], t: int) -> np.ndar
     return np.array(rows)
 
 
-def _acceleration(f: Follower, objs: np.ndarray, red: bool) -> float:
-    """Follower f's next acceleration: IDM behind the nearest of the other objects `objs` (`_object_boxes` rows)
-    in its corridor, or behind the stop line while the light is red, then limited in jerk."""
+def _acceleration(f: Follower, objs: np.ndarray, red: bool, t: int) -> float:
+    """Follower f's next acceleration at step t: IDM (its driver's) behind the nearest of the other objects `objs`
+    (`_object_boxes` rows) in its corridor, or behind the stop line while the light is red, or braking to a halt
+    of its own; then limited in jerk."""
     s_obj, lat = f.path.project(objs[:, :2], f.s - 5.0, f.s + 90.0)
     hd = np.interp(np.clip(s_obj, 0, f.path.length), f.path.s, f.path.heading)
     rel = objs[:, 2] - hd
@@ -108,8 +151,23 @@ def _acceleration(f: Follower, objs: np.ndarray, red: bool) -> float:
             g = stop_s - 1.5 - (f.s + f.front)
             if g < gap:
                 gap, dv = g, f.v
+    if f.detour is not None and not f.detour.committed and f.s + f.front < f.detour.lo:
+        g = f.detour.lo - DETOUR_WAIT - (f.s + f.front)  # waiting for a gap: stand back from the block
+        if g < gap:
+            gap, dv = max(g, 0.1), f.v
     v0 = float(np.interp(f.s, f.path.s, f.v_limit))
-    a = float(np.clip(idm(f.v, v0, gap, dv), -6.0, 2.0))
+    drv = f.driver
+    a = float(np.clip(idm(f.v, v0, gap, dv, drv.a_max, drv.b, drv.s0, drv.headway), -6.0, 2.0))
+    halt = f.halt
+    if halt is not None and t >= halt.at:
+        if halt.stopped is None and f.v <= 0.0:
+            halt.stopped = t
+        if halt.stopped is None:
+            a = min(a, -halt.decel)
+        elif t < halt.stopped + halt.hold:
+            a = min(a, 0.0)
+        else:
+            f.halt = None  # drives on
     jerk = 2.0 if a > -3.0 else 6.0  # comfortable jerk unless braking hard is needed
     a = float(np.clip(a, f.a - jerk * DT, f.a + jerk * DT))
     return 0.0 if f.v <= 0.0 and a < 0.0 else a

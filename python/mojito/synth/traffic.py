@@ -59,6 +59,49 @@ class Light:
     head_yaw: float
 
 
+@dataclass(frozen=True)
+class Driver:
+    """How one driver drives: IDM's gains and gaps, and how fast it takes curves (the defaults: world v1's one
+    driver for every vehicle)."""
+
+    a_max: float = 1.5  # m/s², IDM's acceleration
+    b: float = 2.0  # m/s², IDM's comfortable deceleration
+    s0: float = 2.5  # m, standstill gap
+    headway: float = 1.5  # s, time gap
+    curve: float = 1.0  # times the world's lateral-acceleration limit in curves
+
+    @classmethod
+    def draw(cls, rng: np.random.Generator) -> "Driver":
+        """A human driver: gentle or brisk, close or far behind, slow or quick through curves."""
+        return cls(rng.uniform(0.9, 2.2), rng.uniform(1.5, 3.0), rng.uniform(1.5, 4.0), rng.uniform(0.8, 2.2),
+                   rng.uniform(0.75, 1.35))  # fmt: skip
+
+
+@dataclass
+class Halt:
+    """A vehicle that brakes to a stop for its own reasons (parking, a passenger, a turn into a driveway) at step
+    `at`, at deceleration `decel`, and drives on after `hold` steps standing."""
+
+    at: int
+    decel: float
+    hold: int
+    stopped: int | None = None  # the step it came to rest
+
+
+@dataclass
+class Detour:
+    """The ego's lane blocked between arc lengths lo and hi of its path: it passes in the lane beside it (`side`
+    +1 left, -1 right, `width` away) once that lane has a gap, returning before `latest` (short of the stop line),
+    and waits behind the block until then."""
+
+    lo: float
+    hi: float
+    side: float
+    width: float
+    latest: float
+    committed: bool = False
+
+
 @dataclass
 class Follower:
     """A vehicle on a path: arc length of its reference point, speed, acceleration."""
@@ -73,6 +116,9 @@ class Follower:
     track: int | None  # index in the track list (None: the ego)
     a: float = 0.0
     v_limit: np.ndarray | None = None  # curvature speed limit per path vertex
+    driver: Driver = field(default_factory=Driver)
+    halt: Halt | None = None
+    detour: Detour | None = None
 
     def advance(self) -> None:
         """One step at the current acceleration, stopping within the step rather than reversing."""
@@ -123,15 +169,29 @@ class Signal:
     green_at: int
     duration: int
     onset: int | None = None  # the step a "turns_red" light turned red
+    decel: float | None = None  # turns red where stopping takes this deceleration (None: 45 m or more ahead)
 
     def update(self, t: int, ego: Follower) -> None:
         if self.mode == "turns_red" and self.onset is None:
             d = self.stop_s - (ego.s + ego.front)
-            if d < max(45.0, ego.v**2 / 3.0 + 12.0):
+            near = max(45.0, ego.v**2 / 3.0 + 12.0) if self.decel is None else ego.v**2 / (2 * self.decel) + 6.0
+            if d < near:
                 self.onset = t
         self.red[t] = (self.mode == "red_then_green" and t < self.green_at) or (
             self.mode == "turns_red" and self.onset is not None and self.onset <= t < self.onset + self.duration
         )
+
+
+@dataclass(frozen=True)
+class Events:
+    """World v2's traffic (the defaults: v1's, none of it): drivers who differ, the ego's lane blocked ahead,
+    vehicles ahead halting for their own reasons, a light that turns red at a varied distance."""
+
+    drivers: bool = False
+    p_blocked: float = 0.0
+    p_halt: float = 0.0
+    red_decel: tuple[float, float] | None = None  # m/s², the stop a turning light asks of the ego
+    p_queued: float = 0.0  # the ego starts at rest in the queue of a red light that turns green at a varied time
 
 
 @dataclass
@@ -153,11 +213,15 @@ def place_traffic(
     p_lead: float,
     p_stalled: float,
     p_crossing: float,
+    events: Events | None = None,
+    extra: np.random.Generator | None = None,
 ) -> Traffic:
     """The traffic of a log of `steps` simulation steps at t0 (tracks hold their first pose; movers only their
     size until simulated). `p_lead`: a vehicle ahead of the ego in its lane; `p_stalled`: a stopped vehicle
-    blocking it; `p_crossing`: a pedestrian crossing ahead of it. Paints that pedestrian's crosswalk."""
-    placer = _Placer(rng, junction, route, steps)
+    blocking it; `p_crossing`: a pedestrian crossing ahead of it. Paints that pedestrian's crosswalk. `events`
+    (world v2) draw from `extra`, their own generator: without events, `rng` draws exactly what it did in v1."""
+    placer = _Placer(rng, junction, route, steps, events or Events(), extra)
+    placer.blocked_lane()
     placer.approach_traffic(p_lead)
     placer.other_traffic()
     placer.stalled_vehicle(p_stalled)
@@ -172,17 +236,27 @@ def place_traffic(
 class _Placer:
     """Draws one log's traffic into `traffic`, keeping vehicles 12-15 m apart where they start on a lane."""
 
-    def __init__(self, rng: np.random.Generator, junction: Junction, route: Route, steps: int) -> None:
+    def __init__(self, rng: np.random.Generator, junction: Junction, route: Route, steps: int, events: Events,
+                 extra: np.random.Generator | None) -> None:
         self.rng, self.junction, self.route, self.steps = rng, junction, route, steps
+        self.events, self.extra = events, extra
         mode = rng.choice(["green", "red_then_green", "turns_red"], p=[0.3, 0.35, 0.35])
         signal = Signal(str(mode), np.zeros(steps, bool), route.stop_s, int(rng.uniform(5.0, 11.0) / DT),
                         int(rng.uniform(5.0, 9.0) / DT))  # fmt: skip
+        if events.red_decel is not None:
+            signal.decel = float(extra.uniform(*events.red_decel))
         self.traffic = Traffic(signal)
         limit = junction.speed_limit
         self.start_dist = rng.uniform(30.0, min(170.0, route.stop_s - 15.0))  # the ego's, to the stop line
         self.s0 = route.stop_s - self.start_dist
         self.v0 = min(limit, rng.uniform(0.6, 1.0) * limit, np.sqrt(2 * 1.2 * max(self.start_dist - 10.0, 1.0)))
+        if events.p_queued > 0 and extra.random() < events.p_queued:
+            signal.mode, signal.green_at = "red_then_green", int(extra.uniform(0.5, 9.0) / DT)
+            self.start_dist = float(extra.uniform(EGO_FRONT + 2.0, 30.0))
+            self.s0, self.v0 = route.stop_s - self.start_dist, 0.0
         ego = Follower(route.path, self.s0, self.v0, limit, EGO_FRONT, EGO_WIDTH / 2, [route.stop_s], None)
+        if events.drivers:  # the ego's driver has a preferred speed around the limit
+            ego.v_max, ego.driver = limit * float(extra.uniform(0.85, 1.1)), Driver.draw(extra)
         self.traffic.followers.append(ego)
         self.occupied = [(route.lanes[0], self.s0 - EGO_BACK, self.s0 + EGO_FRONT)]  # (lane, s_lo, s_hi) at t0
 
@@ -198,11 +272,22 @@ class _Placer:
         rng = self.rng
         return rng.uniform(4.2, 5.2), rng.uniform(1.8, 2.05), rng.uniform(1.45, 1.9)
 
-    def add_vehicle(self, lane_id: int, path: Curve, s: float, v: float, v_max: float, stops: list[float]) -> None:
-        """A vehicle driving `path` from arc length s, which starts on lane `lane_id`."""
+    def add_vehicle(self, lane_id: int, path: Curve, s: float, v: float, v_max: float, stops: list[float],
+                    may_halt: bool = False) -> None:
+        """A vehicle driving `path` from arc length s, which starts on lane `lane_id` (with world v2's events, its
+        own driver, and if `may_halt` perhaps a halt)."""
         i = self.new_track("vehicle", self.car_size())
         size = self.traffic.tracks[i].size
-        self.traffic.followers.append(Follower(path, s, v, v_max, size[0] / 2, size[1] / 2, stops, i))
+        follower = Follower(path, s, v, v_max, size[0] / 2, size[1] / 2, stops, i)
+        extra, events = self.extra, self.events
+        if events.drivers:  # its own driver, who keeps to about the limit as the ego's does
+            follower.driver = Driver.draw(extra)
+            if may_halt:
+                follower.v_max = self.junction.speed_limit * float(extra.uniform(0.8, 1.1))
+        if may_halt and events.p_halt > 0 and extra.random() < events.p_halt:
+            follower.halt = Halt(int(extra.integers(0, self.steps)), float(extra.uniform(1.5, 3.0)),
+                                 int(extra.uniform(2.0, 8.0) / DT))  # fmt: skip
+        self.traffic.followers.append(follower)
         self.occupied.append((lane_id, s - 3, s + 3))
 
     def add_static(self, kind: str, size: tuple, color: tuple[int, int, int] | None = None) -> Track:
@@ -230,7 +315,7 @@ class _Placer:
                 s = self.s0 + rng.uniform(15.0, 60.0) if ego_lane else self.s0 + rng.uniform(-40.0, 80.0)
                 if self.free(lid, s) and s < route.stop_s - 3:
                     self.add_vehicle(lid, path, s, min(self.v0, limit * 0.8), limit * rng.uniform(0.6, 0.9),
-                                     [route.stop_s])  # fmt: skip
+                                     [route.stop_s], may_halt=True)  # fmt: skip
 
     def other_traffic(self) -> None:
         """Oncoming and exit-road traffic (free-flowing), and vehicles waiting at the exits' own stop lines."""
@@ -255,6 +340,39 @@ class _Placer:
             if self.s0 + d < route.stop_s - 10 and self.free(route.lanes[0], self.s0 + d):
                 track = self.add_static("vehicle", self.car_size())
                 track.pose[0] = route.path.pose_at(self.s0 + d)
+
+    def blocked_lane(self) -> None:
+        """World v2: the ego's lane blocked 25-80 m ahead by a stalled car or a row of cones, to be passed in the
+        lane beside it (when there is one, and there is room to return before the junction) or waited behind.
+        Placed first: no other vehicle starts between the ego and the block."""
+        events, extra, route = self.events, self.extra, self.route
+        if events.p_blocked <= 0 or extra.random() >= events.p_blocked:
+            return
+        w = self.junction.road.lanes[route.lanes[0]].width
+        lo = self.s0 + EGO_FRONT + float(extra.uniform(25.0, 80.0))
+        cones = extra.random() < 0.5
+        extent = float(extra.uniform(6.0, 14.0)) if cones else 0.0
+        if lo + extent + 45.0 > route.stop_s - 8.0:
+            return  # no room to pass and return before the junction
+        if cones:  # a taper across the lane, a barrier closing it
+            n = int(extra.integers(4, 7))
+            for x, lat in zip(np.linspace(0.0, extent, n), np.linspace(w / 2 - 0.5, 0.5 - w / 2, n)):
+                p = route.path.pose_at(lo + x)
+                track = self.add_static("traffic_cone", (0.4, 0.4, 0.75), (250, 110, 20))
+                track.pose[0] = (p[0] - lat * np.sin(p[2]), p[1] + lat * np.cos(p[2]), p[2])
+            p = route.path.pose_at(lo + extent + 0.3)
+            track = self.add_static("barrier", (0.4, w - 1.0, 1.0), (230, 200, 40))
+            track.pose[0] = p
+            extent += 0.5
+        else:
+            track = self.add_static("vehicle", self.car_size())
+            track.pose[0] = route.path.pose_at(lo + track.size[0] / 2)
+            extent = float(track.size[0])
+        self.occupied.append((route.lanes[0], self.s0, lo + extent))
+        i, n = route.lane_index, len(self.junction.approach.in_lanes)
+        sides = [side for side, j in ((1.0, i - 1), (-1.0, i + 1)) if 0 <= j < n]  # passing on the left first
+        if sides:
+            self.traffic.followers[0].detour = Detour(lo, lo + extent, sides[0], w, route.stop_s - 8.0)
 
     def parked_vehicles(self) -> None:
         """Vehicles parked against the curb of the approach's shoulder, on its straights, facing the traffic."""

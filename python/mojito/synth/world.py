@@ -16,9 +16,9 @@ import numpy as np
 
 from mojito.geometry import wrap_angle
 from mojito.synth.curves import Curve
-from mojito.synth.roads import Ids, Lane, Marking, Scenery, build_junction, plan_route, scenery
+from mojito.synth.roads import Bends, Ids, Lane, Marking, Scenery, build_junction, plan_route, scenery
 from mojito.synth.simulation import simulate
-from mojito.synth.traffic import Light, Track, place_traffic
+from mojito.synth.traffic import Events, Light, Track, place_traffic
 
 FRAME_STEPS = 5  # simulation steps per 2 Hz log frame
 TURNS = ("left", "straight", "right")
@@ -37,6 +37,22 @@ class WorldConfig:
     p_stalled: float = 0.2  # a stopped vehicle blocking the ego's lane
     p_crossing: float = 0.35  # a pedestrian crossing the approach road ahead of the ego
     p_three_way: float = 0.3
+    # World v2's knobs. Their defaults are v1's, and v2's draws come from a generator of their own, so a v1
+    # world is written byte for byte as before.
+    bends: Bends = field(default_factory=Bends)  # the approach road's arcs
+    junction_skew: float = 0.12  # rad, how far each exit may lie off square
+    corner: tuple[float, float] = (0.0, 0.0)  # m, the junction drawn this much larger (wider, varied turn radii)
+    events: Events = field(default_factory=Events)  # drivers who differ, blocked lanes, halts, lights
+
+    @classmethod
+    def v2(cls, **overrides) -> "WorldConfig":
+        """World v2: the ego status predicts about as little of the future as on real roads (the reasons for each
+        knob: benchmarks/RESULTS.md, "world v2")."""
+        knobs = dict(p_lead=0.8, p_stalled=0.0, p_crossing=0.7, curvy=0.9,
+                     bends=Bends(radius=(25.0, 200.0), transition=(5.0, 20.0), max_turn=1.6),
+                     junction_skew=0.4, corner=(0.0, 10.0),
+                     events=Events(drivers=True, p_blocked=0.5, p_halt=0.35, red_decel=(1.2, 2.4), p_queued=0.25))
+        return cls(**{**knobs, **overrides})
 
 
 @dataclass
@@ -55,7 +71,8 @@ class World:
     scenery: list[Scenery]  # (centre xyz+yaw (4,), lwh, colour)
     lights: list[Light]
     route_roadblocks: list[int]
-    ego_path: Curve  # rear-axle route path
+    route_path: Curve  # the route's lane centrelines (the scorer's centreline)
+    ego_path: Curve  # rear-axle path: the route, or the route with a detour around a blocked lane
     ego_s: np.ndarray  # (T,) arc length of the rear axle on ego_path
     ego_v: np.ndarray  # (T,) speed
     ego_a: np.ndarray  # (T,) longitudinal acceleration
@@ -89,13 +106,14 @@ def make_world(seed: int, index: int = 0, cfg: WorldConfig | None = None, turn: 
     is a pure function of (seed, index, cfg, turn)."""
     cfg = cfg or WorldConfig()
     rng = np.random.default_rng(np.random.SeedSequence([seed, index]))
+    extra = np.random.default_rng(np.random.SeedSequence([seed, index, 2]))  # world v2's draws
     turn = turn or TURNS[(seed + index) % 3]  # every turn occurs, evenly
     junction = build_junction(rng, Ids(100_000 + 1000 * index), turn, cfg.lane_width, cfg.speed_limit, cfg.curvy,
-                              cfg.p_three_way)  # fmt: skip
+                              cfg.p_three_way, cfg.bends, cfg.junction_skew, float(extra.uniform(*cfg.corner)))
     route = plan_route(rng, junction, turn)
     steps = (cfg.num_frames - 1) * FRAME_STEPS + 1
-    traffic = place_traffic(rng, junction, route, steps, cfg.p_lead, cfg.p_stalled, cfg.p_crossing)
-    ego_s, ego_v, ego_a = simulate(traffic, steps, cfg.lat_accel)
+    traffic = place_traffic(rng, junction, route, steps, cfg.p_lead, cfg.p_stalled, cfg.p_crossing, cfg.events, extra)
+    ego_path, ego_s, ego_v, ego_a = simulate(traffic, steps, cfg.lat_accel)
     buildings = scenery(rng, junction.arms)
     light = Light([c for cs in junction.connectors.values() for c in cs], traffic.signal.red, junction.signal_xy,
                   junction.signal_yaw)  # fmt: skip
@@ -113,7 +131,8 @@ def make_world(seed: int, index: int = 0, cfg: WorldConfig | None = None, turn: 
         scenery=buildings,
         lights=[light],
         route_roadblocks=route.roadblocks,
-        ego_path=route.path,
+        route_path=route.path,
+        ego_path=ego_path,
         ego_s=ego_s,
         ego_v=ego_v,
         ego_a=ego_a,
@@ -122,7 +141,7 @@ def make_world(seed: int, index: int = 0, cfg: WorldConfig | None = None, turn: 
             "turn": turn,
             "light": traffic.signal.mode,
             "lanes": junction.lanes_each_way,
-            "stop_s": route.stop_s,
+            "stop_s": traffic.signal.stop_s,  # on ego_path
             "route_connector_block": route.roadblocks[1],
             "junction": junction.centre,
             "ego_lanes": route.lanes,

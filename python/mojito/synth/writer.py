@@ -326,7 +326,7 @@ def scoring_scene(
     for oid, layer, poly in world.map_objects:
         polys.append(poly), layers.append(MAP_LAYERS[layer]), ids.append(str(oid))
     route_lanes = [str(lid) for rb in world.route_roadblocks for lid in world.roadblocks[rb]]
-    cl = world.ego_path.pose_at(world.ego_path.s)
+    cl = world.route_path.pose_at(world.route_path.s)
     cl[:, 2] = wrap_angle(cl[:, 2])
 
     route_connectors = world.roadblocks[world.info["route_connector_block"]]
