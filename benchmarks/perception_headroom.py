@@ -26,7 +26,7 @@ from torch import nn
 
 from mojito.agents import ConstantVelocityAgent
 from mojito.data.split import Split
-from mojito.eval.evaluate import evaluate, hard_subset, score_plans, subset
+from mojito.eval.evaluate import EvalResult, evaluate, hard_subset, score_plans, subset
 from mojito.eval.scenes import EvalScene, eval_scenes
 from mojito.geometry import to_local
 from mojito.model import MojitoConfig
@@ -124,23 +124,32 @@ class Schedule:
         return model.eval()
 
 
+def oracle_inputs(scenes: list[EvalScene], facts: tuple[str, ...]) -> torch.Tensor:
+    """(N, 8 + extra) status and privileged inputs of each scene."""
+    return torch.stack([torch.cat([s.features["status"].float(), torch.from_numpy(privileged(s.scene, facts))])
+                        for s in scenes])
+
+
+def train_oracle(train: list[EvalScene], test: list[EvalScene], facts: tuple[str, ...], seed: int,
+                 schedule: Schedule) -> EvalResult:
+    """One privileged MLP given `facts`, trained on `train` and scored on every scene of `test`."""
+    target = torch.stack([s.features["target"] for s in train]).float().flatten(1)
+    x, x_test = oracle_inputs(train, facts), oracle_inputs(test, facts)
+    torch.manual_seed(seed)
+    model = schedule.train(mlp(x.shape[1], target.shape[1]), (x,), target, seed)
+    with torch.no_grad():
+        plans = model(x_test).view(len(test), -1, 3).double().numpy()
+    return score_plans(test, {s.token: p for s, p in zip(test, plans)}, "oracle")
+
+
 def oracle(train: list[EvalScene], test: list[EvalScene], hard: list[int], variants: list[tuple[str, ...]],
            seeds: list[int], schedule: Schedule) -> None:
     """Train and score one privileged MLP per variant and seed; print one table row each."""
-    target = torch.stack([s.features["target"] for s in train]).float().flatten(1)
     print("| inputs | seed | " + " | ".join(c for c, _ in COLUMNS) + " | PDMS, all |")
     print("|---" * (len(COLUMNS) + 3) + "|")
     for facts in variants:
-        def inputs(scenes):
-            return torch.stack([torch.cat([s.features["status"].float(), torch.from_numpy(privileged(s.scene, facts))])
-                                for s in scenes])
-        x, x_test = inputs(train), inputs(test)
         for seed in seeds:
-            torch.manual_seed(seed)
-            model = schedule.train(mlp(x.shape[1], target.shape[1]), (x,), target, seed)
-            with torch.no_grad():
-                plans = model(x_test).view(len(test), -1, 3).double().numpy()
-            result = score_plans(test, {s.token: p for s, p in zip(test, plans)}, "oracle")
+            result = train_oracle(train, test, facts, seed, schedule)
             h = subset(result, hard)
             cells = " | ".join(f"{100 * h.mean(key):.1f}" for _, key in COLUMNS)
             print(f"| status{''.join(' + ' + f for f in facts)} | {seed} | {cells} | {100 * result.pdms:.1f} |", flush=True)
