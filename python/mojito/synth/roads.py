@@ -174,8 +174,8 @@ def build_junction(
     n_back = int(rng.choice([0, 1, 2], p=[0.2, 0.5, 0.3]))
 
     # Approach road: a curvature profile integrated, then placed so it ends at the junction mouth. Its tightest
-    # arc keeps the inner roadside, sidewalk and buildings clear of the bend's centre.
-    r_min = max(bends.radius[0], (max(n_fwd, n_back) * w + 3.0) + 30.0)
+    # arc keeps the inner roadside and sidewalk 10 m clear of the bend's centre (`scenery` keeps buildings clear).
+    r_min = max(bends.radius[0], max(n_fwd * w + 3.0, n_back * w + 1.0) + 3.0 + 10.0)
     kappa = curvy_profile(rng, rng.uniform(160.0, 260.0), STEP, curvy, (r_min, max(r_min, bends.radius[1])),
                           bends.transition, bends.max_turn)  # fmt: skip
     kappa[-int(25 / STEP) :] = 0.0  # straight into the junction

@@ -3,8 +3,10 @@ against whatever stands in its corridor (vehicles, pedestrians, static objects, 
 a curvature speed limit and a jerk limit, at 10 Hz.
 
 Events are triggered by the ego's distance (a pedestrian steps onto the crossing, the light turns red), so they
-are always visible early enough to stop comfortably: the expert is a good driver by construction, and a driver
-that ignores the sensors (constant velocity) is not.
+are always visible early enough to stop: the expert is a good driver by construction, and a driver that ignores
+the sensors (constant velocity) is not. In world v2 each vehicle has its own driver (`Driver`), vehicles ahead
+may halt for reasons of their own, and the ego yields at crossings and passes a blocked lane when the lane
+beside it has a gap (`Detour`), or waits.
 """
 
 from __future__ import annotations
@@ -14,7 +16,7 @@ import numpy as np
 from mojito.synth.curves import Curve
 from mojito.synth.traffic import DT, EGO_BACK, EGO_LENGTH, EGO_REAR_TO_CENTER, EGO_WIDTH, Follower, Traffic
 
-DETOUR_WAIT = 14.0  # m: waiting for a gap, the ego stands this much farther back, room to pull out around the block
+DETOUR_WAIT = 17.0  # m: waiting for a gap, the ego stands this much farther back, room to pull out around the block
 
 
 def simulate(traffic: Traffic, steps: int, lat_accel: float) -> tuple[Curve, np.ndarray, np.ndarray, np.ndarray]:
@@ -39,8 +41,9 @@ def simulate(traffic: Traffic, steps: int, lat_accel: float) -> tuple[Curve, np.
         owner = objs[:, 7].astype(int)
         if ego.detour is not None and not ego.detour.committed:
             _try_detour(traffic, objs[owner > 0], lat_accel)
+        crossing = _yield_point(traffic, t) if ego.driver.yields else None
         for k, f in enumerate(followers):
-            f.a = _acceleration(f, objs[owner != k], bool(signal.red[t]), t)
+            f.a = _acceleration(f, objs[owner != k], bool(signal.red[t]), t, crossing if k == 0 else None)
         # 3. record, then integrate
         for f, p in zip(followers, fposes):
             if f.track is None:
@@ -50,6 +53,20 @@ def simulate(traffic: Traffic, steps: int, lat_accel: float) -> tuple[Curve, np.
                 tracks[f.track].velocity[t] = f.v * np.array([np.cos(p[2]), np.sin(p[2])])
             f.advance()
     return ego.path, ego_s, ego_v, ego_a
+
+
+def _yield_point(traffic: Traffic, t: int) -> float | None:
+    """Arc length on the ego's path of a crossing that a pedestrian is walking on, until it has walked past the
+    far side of the ego's lane (None: no one crossing)."""
+    ego, tracks = traffic.followers[0], traffic.tracks
+    for wk in traffic.walkers:
+        if wk.trigger is None or wk.start is None or t < wk.start or wk.s >= wk.path.length:
+            continue
+        s_w, lat = ego.path.project(tracks[wk.track].pose[t, :2])
+        _, lat_end = ego.path.project(wk.path.xy[-1])
+        if np.sign(lat[0]) != np.sign(lat_end[0]) or abs(lat[0]) < ego.half_width + 1.5:
+            return float(s_w[0])
+    return None
 
 
 def _smoothstep(x: np.ndarray) -> np.ndarray:
@@ -66,10 +83,10 @@ def _try_detour(traffic: Traffic, vehicles: np.ndarray, lat_accel: float) -> Non
     ego, signal = traffic.followers[0], traffic.signal
     det, drv = ego.detour, ego.driver
     lat_limit = lat_accel * drv.curve
-    length = max(12.0, ego.v * np.sqrt(5.77 * det.width / (0.9 * lat_limit)))  # peak lateral accel 0.9 x limit
+    length = max(15.0, ego.v * np.sqrt(5.77 * det.width / (0.9 * lat_limit)))  # peak lateral accel 0.9 x limit
     start = ego.s + 0.5
     back = det.hi + EGO_BACK + 3.0  # the return starts with the rear bumper 3 m past the block
-    if start + length + ego.front + 2.0 > det.lo or back + 12.0 > det.latest:
+    if start + length + ego.front + 2.0 > det.lo or back + 15.0 > det.latest:
         return
     if len(vehicles):
         s_obj, lat = ego.path.project(vehicles[:, :2], ego.s - 80.0, det.hi + 20.0)
@@ -127,10 +144,10 @@ def _object_boxes(traffic: Traffic, fposes: list[np.ndarray], t: int) -> np.ndar
     return np.array(rows)
 
 
-def _acceleration(f: Follower, objs: np.ndarray, red: bool, t: int) -> float:
+def _acceleration(f: Follower, objs: np.ndarray, red: bool, t: int, crossing: float | None = None) -> float:
     """Follower f's next acceleration at step t: IDM (its driver's) behind the nearest of the other objects `objs`
-    (`_object_boxes` rows) in its corridor, or behind the stop line while the light is red, or braking to a halt
-    of its own; then limited in jerk."""
+    (`_object_boxes` rows) in its corridor, or behind the stop line while the light is red, or before a
+    `crossing` (arc length) it yields at, or braking to a halt of its own; then limited in jerk."""
     s_obj, lat = f.path.project(objs[:, :2], f.s - 5.0, f.s + 90.0)
     hd = np.interp(np.clip(s_obj, 0, f.path.length), f.path.s, f.path.heading)
     rel = objs[:, 2] - hd
@@ -151,6 +168,10 @@ def _acceleration(f: Follower, objs: np.ndarray, red: bool, t: int) -> float:
             g = stop_s - 1.5 - (f.s + f.front)
             if g < gap:
                 gap, dv = g, f.v
+    if crossing is not None and f.s + f.front < crossing - 1.0:
+        g = crossing - 2.5 - (f.s + f.front)
+        if g < gap:
+            gap, dv = g, f.v
     if f.detour is not None and not f.detour.committed and f.s + f.front < f.detour.lo:
         g = f.detour.lo - DETOUR_WAIT - (f.s + f.front)  # waiting for a gap: stand back from the block
         if g < gap:

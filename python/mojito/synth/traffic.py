@@ -4,8 +4,10 @@
 light is a comfortable stop, vehicles ahead of it and beside it that drive through the junction with it,
 free-flowing traffic on the other lanes, vehicles waiting at the exits' stop lines, perhaps a stalled vehicle
 in the ego's lane, parked cars on the approach's straights, static objects and pedestrians on the sidewalks,
-and perhaps a pedestrian who crosses the approach as the ego comes near. `mojito.synth.simulation` then moves
-them. The random draws happen in one fixed order, so a seed always gives the same traffic.
+and perhaps a pedestrian who crosses the approach as the ego comes near; world v2's `Events` add drivers who
+differ, a blocked lane ahead, vehicles that halt, lights that turn at varied distances and starts in a queue.
+`mojito.synth.simulation` then moves them. The random draws happen in one fixed order, so a seed always gives
+the same traffic.
 
 Frames: global map frame; the ego's reference point is its rear axle (NAVSIM), other agents' are box centres.
 """
@@ -69,12 +71,13 @@ class Driver:
     s0: float = 2.5  # m, standstill gap
     headway: float = 1.5  # s, time gap
     curve: float = 1.0  # times the world's lateral-acceleration limit in curves
+    yields: bool = False  # stops before a crossing that a pedestrian is walking onto (v1: only behind one in its way)
 
     @classmethod
     def draw(cls, rng: np.random.Generator) -> "Driver":
-        """A human driver: gentle or brisk, close or far behind, slow or quick through curves."""
-        return cls(rng.uniform(0.9, 2.2), rng.uniform(1.5, 3.0), rng.uniform(1.5, 4.0), rng.uniform(0.8, 2.2),
-                   rng.uniform(0.75, 1.35))  # fmt: skip
+        """A human driver: gentle or brisk, close or far behind, slow or quick through curves; yields at crossings."""
+        return cls(rng.uniform(0.9, 2.2), rng.uniform(1.5, 3.0), rng.uniform(2.0, 4.0), rng.uniform(0.8, 2.2),
+                   rng.uniform(0.75, 1.35), True)  # fmt: skip
 
 
 @dataclass
@@ -273,18 +276,18 @@ class _Placer:
         return rng.uniform(4.2, 5.2), rng.uniform(1.8, 2.05), rng.uniform(1.45, 1.9)
 
     def add_vehicle(self, lane_id: int, path: Curve, s: float, v: float, v_max: float, stops: list[float],
-                    may_halt: bool = False) -> None:
-        """A vehicle driving `path` from arc length s, which starts on lane `lane_id` (with world v2's events, its
-        own driver, and if `may_halt` perhaps a halt)."""
+                    approach: bool = False) -> None:
+        """A vehicle driving `path` from arc length s, which starts on lane `lane_id`. With world v2's events it has
+        its own driver; on the `approach` with the ego it keeps to about the limit and may halt."""
         i = self.new_track("vehicle", self.car_size())
         size = self.traffic.tracks[i].size
         follower = Follower(path, s, v, v_max, size[0] / 2, size[1] / 2, stops, i)
         extra, events = self.extra, self.events
-        if events.drivers:  # its own driver, who keeps to about the limit as the ego's does
+        if events.drivers:
             follower.driver = Driver.draw(extra)
-            if may_halt:
+            if approach:
                 follower.v_max = self.junction.speed_limit * float(extra.uniform(0.8, 1.1))
-        if may_halt and events.p_halt > 0 and extra.random() < events.p_halt:
+        if approach and events.p_halt > 0 and extra.random() < events.p_halt:
             follower.halt = Halt(int(extra.integers(0, self.steps)), float(extra.uniform(1.5, 3.0)),
                                  int(extra.uniform(2.0, 8.0) / DT))  # fmt: skip
         self.traffic.followers.append(follower)
@@ -315,7 +318,7 @@ class _Placer:
                 s = self.s0 + rng.uniform(15.0, 60.0) if ego_lane else self.s0 + rng.uniform(-40.0, 80.0)
                 if self.free(lid, s) and s < route.stop_s - 3:
                     self.add_vehicle(lid, path, s, min(self.v0, limit * 0.8), limit * rng.uniform(0.6, 0.9),
-                                     [route.stop_s], may_halt=True)  # fmt: skip
+                                     [route.stop_s], approach=True)  # fmt: skip
 
     def other_traffic(self) -> None:
         """Oncoming and exit-road traffic (free-flowing), and vehicles waiting at the exits' own stop lines."""

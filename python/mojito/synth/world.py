@@ -3,7 +3,8 @@
 One log is one approach road (straight and curved, 1-3 lanes each way) into a 3- or 4-arm junction with a
 traffic light, and the exits beyond it (`mojito.synth.roads`). Vehicles, pedestrians and static objects are
 placed on it (`mojito.synth.traffic`) and simulated at 10 Hz with IDM, the ego included, which makes the ego
-an expert driver (`mojito.synth.simulation`). `make_world` composes the three.
+an expert driver (`mojito.synth.simulation`). `make_world` composes the three. `WorldConfig()` is world v1;
+`WorldConfig.v2()` is calibrated so that, as on real roads, the ego status predicts little of the future.
 
 Frames: global map frame; the ego pose is its rear axle (NAVSIM), other agents' poses are box centres.
 """
