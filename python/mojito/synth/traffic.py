@@ -188,7 +188,8 @@ class Signal:
 @dataclass(frozen=True)
 class Events:
     """World v2's traffic (the defaults: v1's, none of it): drivers who differ, the ego's lane blocked ahead,
-    vehicles ahead halting for their own reasons, a light that turns red at a varied distance."""
+    vehicles ahead halting for their own reasons, a light that turns red at a varied distance, a start in the
+    queue of a red light."""
 
     drivers: bool = False
     p_blocked: float = 0.0
