@@ -35,7 +35,7 @@ def test_demo_writes_the_report_tables_and_figures(world, tmp_path):
                                  mlp_steps=20, model={"depth": 1}, figures=2, threads=1))
     text = report.read_text()
     for needle in ("| MOJITO |", "| Ego-status MLP |", "| Constant velocity |", "PDMS", "EPDMS",
-                   "bev_scenes.png", "camera_strip.png", "loss_curve.png"):
+                   "bev_scenes.png", "camera_strip.png", "loss_curve.png", "## World ladder", "| Expert (logged future) |"):
         assert needle in text, needle
     for png in ("bev_scenes.png", "camera_strip.png", "loss_curve.png"):
         assert (out / png).stat().st_size > 10_000, png  # a real picture, not an empty canvas

@@ -23,7 +23,7 @@ from mojito._config import option
 from mojito.agents import ConstantVelocityAgent, load_checkpoint_model
 from mojito.data.dataset import StatusOnly, collate
 from mojito.data.split import Split, training_datasets
-from mojito.eval.evaluate import evaluate, hard_subset, held_out_evaluator, subset, write_csv
+from mojito.eval.evaluate import evaluate, hard_subset, held_out_evaluator, score_plans, subset, write_csv
 from mojito.eval.scenes import eval_scenes
 from mojito.model import MojitoConfig
 from mojito.report.figures import bev_grid, camera_strip, loss_curve
@@ -35,9 +35,12 @@ from mojito.training import TrainConfig, train
 
 log = logging.getLogger("mojito.demo")
 
-# The demo's world: busier than the data module's default (more leads, stalled cars, crossings and curves), so
-# that a held-out set of a few logs holds enough scenes where planning matters (those constant velocity fails).
+# The demo's world before world v2: v1 made busier than the data module's default (more leads, stalled cars,
+# crossings and curves), so that a held-out set of a few logs holds enough scenes where planning matters (those
+# constant velocity fails). `--world-version v1` reproduces the runs of benchmarks/RESULTS.md made on it.
 BUSY_WORLD_KNOBS = dict(p_lead=0.8, p_stalled=0.5, p_crossing=0.7, curvy=0.9)
+WORLDS = {"v1": lambda: WorldConfig(**BUSY_WORLD_KNOBS), "v2": WorldConfig.v2}
+NAVTEST_PDMS = {"Constant velocity": 20.6, "Ego-status MLP": 65.6, "Expert (logged future)": 94.8}  # NAVSIM's ladder
 
 
 @dataclass
@@ -62,6 +65,8 @@ class DemoConfig:
     figures: int = option(6, "held-out scenes drawn in BEV")
     threads: int = option(0, "torch threads; 0 = all cores, or 1 on a machine already busy (OpenMP spins when oversubscribed)")
     world: str = option("", "reuse this synthesised world (train/val/test splits) instead of writing one into --out")
+    world_version: str = option("v2", "the synthetic world written: v2 (as hard to predict from the ego status as "
+                                "real roads) or v1 (the earlier, more predictable one)", choices=tuple(WORLDS))
 
 
 def _auto_threads() -> int:
@@ -97,7 +102,7 @@ def run_demo(cfg: DemoConfig) -> Path:
     else:
         log.info("1/5 synthesising the world into %s", out / "world")
         spec = WorldSpec(train_logs=cfg.train_logs, val_logs=cfg.val_logs, test_logs=cfg.test_logs, seed=cfg.seed,
-                         width=cfg.camera_width, height=cfg.camera_height, world=WorldConfig(**BUSY_WORLD_KNOBS))
+                         width=cfg.camera_width, height=cfg.camera_height, world=WORLDS[cfg.world_version]())
         world = synthesize_world(out / "world", spec)
     timings["synthesise world"] = time.perf_counter() - t0
 
@@ -137,19 +142,21 @@ def run_demo(cfg: DemoConfig) -> Path:
                for name, agent in agents.items()}
     for name, result in results.items():
         write_csv(result, out / f"scenes_{name.lower().replace(' ', '_').replace('-', '_')}.csv")
+    expert = score_plans(test_scenes, {s.token: s.ground_truth() for s in test_scenes}, "Expert (logged future)")
     timings["evaluate"] = time.perf_counter() - t
 
     hard = hard_subset(test_scenes, results["Constant velocity"])
     names = ["MOJITO", "Ego-status MLP", "Constant velocity"]
     on_all = [results[n] for n in names]
     on_hard = [subset(results[n], hard) for n in names]
+    ladder = [subset(r, hard) for r in (results["Constant velocity"], results["Ego-status MLP"], expert)]
 
     t = time.perf_counter()
     figures = _figures(out, test_split, test_scenes, results, hard, cfg)
     timings["figures"] = time.perf_counter() - t
     timings["total"] = time.perf_counter() - t0
 
-    report = _report(cfg, on_hard, on_all, figures, timings, len(train_set))
+    report = _report(cfg, on_hard, on_all, figures, timings, len(train_set), ladder)
     report += "\n" + capabilities_report(out, world, mojito_run.checkpoint, seed=cfg.seed)
     path = out / "report.md"
     path.write_text(report)
@@ -188,8 +195,20 @@ def _figures(out: Path, split: Split, scenes: list, results: dict, hard: list[in
     return files
 
 
+def _world_ladder(cfg: DemoConfig, ladder: list) -> list[str]:
+    """The world's ladder on the navtest-style scenes beside NAVSIM's: how predictable the world is from the
+    ego status (a world as hard as real roads puts the MLP near 65)."""
+    rows = [f"| {r.agent} | {100 * r.pdms:.1f} | {NAVTEST_PDMS[r.agent]} |" for r in ladder]
+    world = f"the world in {cfg.world}" if cfg.world else f"world {cfg.world_version}"
+    return [f"## World ladder ({world})", "",
+            "PDMS (%) on the navtest-style held-out scenes, beside NAVSIM's navtest (where TransFuser scores 84.0). "
+            "The privileged oracle's rung (the MLP given the true route, objects and lights) is measured by "
+            "`benchmarks/calibrate_world.py`.", "",
+            "| agent | this world | navtest |", "|---|---|---|", *rows, ""]
+
+
 def _report(cfg: DemoConfig, on_hard: list, on_all: list, figures: dict[str, str], timings: dict[str, float],
-            n_train: int) -> str:
+            n_train: int, ladder: list) -> str:
     mojito, mlp, cv = on_hard
     n_hard, n_all = len(mojito.rows), len(on_all[0].rows)
     lines = [
@@ -205,6 +224,7 @@ def _report(cfg: DemoConfig, on_hard: list, on_all: list, figures: dict[str, str
         "NAVSIM v2 (EPDMS, %):", "", agent_table(on_hard, "v2"), "",
         f"MOJITO − constant velocity: **{100 * (mojito.pdms - cv.pdms):+.1f}** PDMS points (bar: +20); "
         f"MOJITO − ego-status MLP: **{100 * (mojito.pdms - mlp.pdms):+.1f}** points (bar: +5).", "",
+        *_world_ladder(cfg, ladder),
         f"## All {n_all} held-out scenes", "", "NAVSIM v1.1 (PDMS, %):", "", agent_table(on_all, "v1"), "",
         "NAVSIM v2 (EPDMS, %):", "", agent_table(on_all, "v2"), "",
         "## Held-out scenes (BEV)", "",
