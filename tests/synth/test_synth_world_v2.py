@@ -16,9 +16,11 @@ from mojito.synth.writer import SynthConfig, log_frames, scoring_scenes, synthes
 
 # The demo's v1 world (busy knobs), written before world v2 existed: the hash of every log, sensor and scoring
 # file (not the synth-*.json summary, which lists the configuration and so gains v2's knobs). JPEG and pickle
-# bytes depend on the pinned Pillow and numpy.
+# bytes depend on the pinned Pillow and numpy. (The files are those of logs pickled with the highest protocol
+# and scoring scenes of type ORIGINAL; with protocol 4 and type SYNTHETIC, the earlier format, the hash was
+# dadf60bb...e4a6: the world itself is unchanged.)
 V1_KNOBS = dict(num_frames=14, p_lead=0.8, p_stalled=0.5, p_crossing=0.7, curvy=0.9)
-V1_SHA256 = "dadf60bb683ed425c21bc88419e4d448f37f5dc029bd031c0246af92cb39e4a6"
+V1_SHA256 = "b842ab8d0697aae61e62f5a6c1e0520c79e6c2d336a7a0801b4001a22318bbf8"
 
 
 def _world_hash(root: Path) -> str:
