@@ -6,8 +6,10 @@
 #include <benchmark/benchmark.h>
 
 #include <cmath>
+#include <memory>
 #include <vector>
 
+#include "scoring/indexed_polygon.hpp"
 #include "scoring/scorer.hpp"
 
 namespace sc = mojito::scoring;
@@ -31,7 +33,6 @@ void add_strip(sc::PolygonSet& set, double lat0, double lat1, int samples) {
 
 sc::Scene make_scene(sc::Version version) {
   sc::Scene s;
-  s.version = version;
   s.t0_us = kT0;
   s.ego = {0, 0, 0, 10, 0, 0, 0, 0, 0, 0, 0};
   for (int k = 0; k <= 50; ++k) {
@@ -83,14 +84,15 @@ sc::Scene make_scene(sc::Version version) {
       s.past_states.push_back(st);
       s.past_times_us.push_back(kT0 - 1'500'000 + i * 500'000);
     }
-    for (int k = 1; k <= 8; ++k) s.human_poses.push_back({5.0 * k, 0.0, 0.0});
+    s.human_poses.resize(8, 3);
+    for (int k = 1; k <= 8; ++k) s.human_poses.row(k - 1) << 5.0 * k, 0.0, 0.0;
   }
   return s;
 }
 
-std::vector<std::array<double, 3>> plan() {
-  std::vector<std::array<double, 3>> p;
-  for (int k = 1; k <= 8; ++k) p.push_back({5.0 * k, 0.15 * k * k, 0.02 * k});
+sc::PoseMatrix plan() {
+  sc::PoseMatrix p(8, 3);
+  for (int k = 1; k <= 8; ++k) p.row(k - 1) << 5.0 * k, 0.15 * k * k, 0.02 * k;
   return p;
 }
 
@@ -166,14 +168,16 @@ void BM_ComfortV2(benchmark::State& state) {
 BENCHMARK(BM_ComfortV2)->Unit(benchmark::kMicrosecond);
 
 void BM_PrepareScene(benchmark::State& state) {
-  const sc::Scene scene = make_scene(state.range(0) == 1 ? sc::Version::V1 : sc::Version::V2);
-  for (auto _ : state) benchmark::DoNotOptimize(sc::PreparedScene(scene, scene.version));
+  const sc::Version v = state.range(0) == 1 ? sc::Version::V1 : sc::Version::V2;
+  const sc::Scene scene = make_scene(v);
+  // the scene is copied into a fresh shared Scene each time, as the PreparedScene of before copied it
+  for (auto _ : state) benchmark::DoNotOptimize(sc::PreparedScene(std::make_shared<const sc::Scene>(scene), v));
 }
 BENCHMARK(BM_PrepareScene)->Arg(1)->Arg(2)->Unit(benchmark::kMicrosecond);
 
 void BM_ScoreProposal(benchmark::State& state) {
   const sc::Version v = state.range(0) == 1 ? sc::Version::V1 : sc::Version::V2;
-  const sc::PreparedScene prepared(make_scene(v), v);
+  const sc::PreparedScene prepared(std::make_shared<const sc::Scene>(make_scene(v)), v);
   const auto poses = plan();
   for (auto _ : state) benchmark::DoNotOptimize(prepared.score(poses, 0.5));
   state.SetLabel(v == sc::Version::V1 ? "v1" : "v2 (log replay, human filter)");

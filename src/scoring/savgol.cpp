@@ -51,8 +51,10 @@ std::vector<double> fit_coefficients(const std::vector<double>& offsets, int pol
 
 SavgolFilter::SavgolFilter(int window, int polyorder, int deriv, double delta)
     : window_(window), half_(window / 2), lead_(window - 1 - window / 2) {
-  if (window < 1 || polyorder < 0 || polyorder >= window || deriv < 0 || !(delta > 0.0))
-    throw std::invalid_argument("savgol: need 0 <= polyorder < window and delta > 0 (window " +
+  if (window < 1 || window > kMaxWindow || polyorder < 0 || polyorder >= window || polyorder > kMaxOrder ||
+      deriv < 0 || deriv > kMaxOrder || !(delta > 0.0 && std::isfinite(delta)))
+    throw std::invalid_argument("savgol: need window <= " + std::to_string(kMaxWindow) + ", 0 <= polyorder < window, " +
+                                "polyorder and deriv <= " + std::to_string(kMaxOrder) + " and finite delta > 0 (window " +
                                 std::to_string(window) + ", polyorder " + std::to_string(polyorder) + ")");
   const double dscale = std::pow(delta, deriv);
   std::vector<double> offsets(window);

@@ -11,7 +11,14 @@ namespace mojito::scoring {
 
 class SavgolFilter {
  public:
-  /// window: samples per window, polyorder < window, deriv >= 0, delta > 0.
+  /// The longest window: its edge tables hold window² coefficients (the scorer's longest is 241 samples).
+  static constexpr int kMaxWindow = 1024;
+  /// The highest polynomial order and derivative (the scorer's are 3 and 2); each edge sample costs one QR
+  /// of a window x (polyorder + 1) matrix.
+  static constexpr int kMaxOrder = 16;
+
+  /// window: 1 .. kMaxWindow samples, 0 <= polyorder < window, polyorder and deriv <= kMaxOrder,
+  /// deriv >= 0, finite delta > 0 (std::invalid_argument otherwise).
   SavgolFilter(int window, int polyorder, int deriv, double delta);
 
   /// y[i] = filtered x[i], i < n (n >= window). x and y must not alias.

@@ -211,14 +211,14 @@ Trajectory interpolate_states(const std::vector<State>& knots, const std::vector
   return out;
 }
 
-void reference_knots(const State& ego, std::int64_t t0_us, const std::vector<std::array<double, 3>>& poses,
-                     double dt, std::vector<State>& knots, std::vector<std::int64_t>& knot_us) {
+void reference_knots(const State& ego, std::int64_t t0_us, const PosesRef& poses, double dt,
+                     std::vector<State>& knots, std::vector<std::int64_t>& knot_us) {
   knots.assign(1, ego);
   knot_us.assign(1, t0_us);
   const double t0_s = static_cast<double>(t0_us) * 1e-6;
   const double c0 = std::cos(ego[HEADING]), s0 = std::sin(ego[HEADING]);
-  for (std::size_t k = 0; k < poses.size(); ++k) {
-    const double x = poses[k][0], y = poses[k][1], h = poses[k][2];
+  for (Eigen::Index k = 0; k < poses.rows(); ++k) {
+    const double x = poses(k, 0), y = poses(k, 1), h = poses(k, 2);
     const double c = std::cos(h), s = std::sin(h);
     // origin matrix @ relative matrix, then StateSE2.from_matrix
     const double m00 = c0 * c + (-s0) * s;

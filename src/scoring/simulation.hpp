@@ -2,6 +2,7 @@
 // as NAVSIM's `pdm_score` / `PDMSimulator` (navsim_scoring.md §2–3).
 #pragma once
 
+#include <Eigen/Core>
 #include <array>
 #include <cstdint>
 #include <vector>
@@ -29,6 +30,11 @@ struct Vehicle {
 
 constexpr int kNumSteps = 41;  // 4 s at 10 Hz, t0 included
 
+/// Trajectory poses (x, y, heading), one per row, row-major as numpy stores them: a Ref binds a numpy
+/// buffer mapped by the binding, or an owned PoseMatrix, without a copy.
+using PoseMatrix = Eigen::Matrix<double, Eigen::Dynamic, 3, Eigen::RowMajor>;
+using PosesRef = Eigen::Ref<const PoseMatrix>;
+
 /// numpy-style principal value in [-pi, pi) (nuPlan principal_value).
 double principal_value(double angle);
 /// atan2(sin, cos) (PDM normalize_angle).
@@ -45,8 +51,8 @@ std::vector<std::int64_t> query_times_us(std::int64_t t0_us, int count = kNumSte
 
 /// Agent poses (ego rear-axle frame, at dt, dt·2, …) to the reference list [initial state] + poses in the
 /// global frame with their time stamps (transform_trajectory).
-void reference_knots(const State& ego, std::int64_t t0_us, const std::vector<std::array<double, 3>>& poses,
-                     double dt, std::vector<State>& knots, std::vector<std::int64_t>& knot_us);
+void reference_knots(const State& ego, std::int64_t t0_us, const PosesRef& poses, double dt,
+                     std::vector<State>& knots, std::vector<std::int64_t>& knot_us);
 
 /// Simulates tracking `reference` (41 states, poses used) from `initial` with the LQR tracker and the
 /// kinematic bicycle model; returns 41 states.

@@ -34,18 +34,12 @@ EC_COLUMNS = ("two_frame_extended_comfort", "epdms")
 # to set up); batches: a classified grid over the whole map with this many cells along its longer side
 # (more cells answer more point queries without an edge test). Same answers either way.
 INDEX_CELLS_DENSE = 192
-# stand-ins for absent optional fields (read only)
-_NO_PAST, _NO_PAST_TIMES, _NO_HUMAN = np.zeros((0, 11)), np.zeros(0, np.int64), np.zeros((0, 3))
-for _a in (_NO_PAST, _NO_PAST_TIMES, _NO_HUMAN):
-    _a.flags.writeable = False
 
 
 def _version(scene: ScoringScene, version: str | None) -> int:
     v = scene.version if version is None else version
     if v not in ("v1", "v2"):
         raise ValueError(f"version must be 'v1' or 'v2', got {v!r}")
-    if v == "v1" and scene.num_steps < 50:
-        raise ValueError(f"v1 scoring needs 50+ observation steps (TTC looks 0.9 s past 4 s); scene has {scene.num_steps}")
     return 1 if v == "v1" else 2
 
 
@@ -61,33 +55,26 @@ def prepare(scene: ScoringScene, version: str | None = None, *, dense_index: boo
     key = (v, dense_index)
     if key in cache:
         return cache[key]
-    prepared = _core.PreparedScene(*_scene_args(scene, v, dense_index))
+    prepared = _core.PreparedScene(_core_scene(scene), v, INDEX_CELLS_DENSE, dense_index)
     cache[key] = prepared
     return prepared
 
 
-def _scene_args(scene: ScoringScene, v: int, dense_index: bool) -> tuple:
-    """The arguments of `_core.PreparedScene` (and the first ones of `_core.prepare_and_score`)."""
+def _core_scene(scene: ScoringScene):
+    """The C++ Scene of a ScoringScene (its arrays, validated by the C++ scorer when it is prepared)."""
     if any("red_light" in t for t in scene.track_tokens):  # NAVSIM would skip such tracks entirely
         raise ValueError("track tokens containing 'red_light' are reserved for red-light polygons")
-    past = scene.past_states if scene.past_states is not None else _NO_PAST
-    past_t = scene.past_times_us if scene.past_times_us is not None else _NO_PAST_TIMES
-    human = scene.human_trajectory if scene.human_trajectory is not None else _NO_HUMAN
     m, r = scene.map_polygons, scene.red_light_polygons
-    # the arrays go as they are (validated, contiguous, typed by ScoringScene); per-step offsets and route
-    # flags are computed in C++
-    # positional (the binding's order): keyword arguments would cost a str lookup per argument
-    return (
-        v, scene.scene_type == 0, int(scene.timepoint_us), scene.ego_state,
-        scene.pdm_states, scene.pdm_times_us,
-        scene.track_types, scene.track_is_agent,
-        scene.track_velocity, scene.num_steps, scene.box_step,
-        scene.box_track, scene.box_corners,
-        m.xy, m.ring_start, m.poly_ring_start,
-        scene.map_layers, scene.map_ids, scene.route_lane_ids,
-        scene.centerline, r.xy, r.ring_start, r.poly_ring_start,
-        scene.red_light_step, human, float(scene.human_interval),
-        past, past_t, INDEX_CELLS_DENSE, dense_index,
+    return _core.Scene(
+        original=scene.scene_type == 0, timepoint_us=int(scene.timepoint_us), ego_state=scene.ego_state,
+        pdm_states=scene.pdm_states, pdm_times_us=scene.pdm_times_us, track_types=scene.track_types,
+        track_is_agent=scene.track_is_agent, track_velocity=scene.track_velocity, num_steps=int(scene.num_steps),
+        box_step=scene.box_step, box_track=scene.box_track, box_corners=scene.box_corners, map_xy=m.xy,
+        map_ring_start=m.ring_start, map_poly_ring_start=m.poly_ring_start, map_layers=scene.map_layers,
+        map_ids=scene.map_ids, route_lane_ids=scene.route_lane_ids, centerline=scene.centerline, red_xy=r.xy,
+        red_ring_start=r.ring_start, red_poly_ring_start=r.poly_ring_start, red_light_step=scene.red_light_step,
+        human_trajectory=scene.human_trajectory, human_interval=float(scene.human_interval),
+        past_states=scene.past_states, past_times_us=scene.past_times_us,
     )  # fmt: skip
 
 
@@ -126,7 +113,7 @@ def pdm_score(
     if prepared is None:
         # a fresh scene: prepared (PDM-Closed simulated and scored) and scored in one call, the reference and
         # the proposal sharing one pass over the map polygons; the same results as prepare() then score()
-        prepared, raw = _core.prepare_and_score(*_scene_args(scene, v, False), traj, interval, full)
+        prepared, raw = _core.prepare_and_score(_core_scene(scene), v, INDEX_CELLS_DENSE, False, traj, interval, full)
         cache[(v, False)] = prepared
     else:
         raw = prepared.score(traj, interval, full)
