@@ -123,23 +123,26 @@ def test_every_family_is_covered() -> None:
     assert {c["family"] for c in CASES} >= {"red_light", "human_fail", "heading_wrap", "carpark", "intersection"}
 
 
+def _assert_same(got: dict, want: dict) -> None:
+    assert got.keys() == want.keys()
+    for key, value in want.items():
+        if isinstance(value, dict):
+            _assert_same(got[key], value)
+        else:
+            np.testing.assert_array_equal(np.asarray(got[key]), np.asarray(value), err_msg=key)
+
+
 @pytest.mark.parametrize("version", ["v1", "v2"])
 def test_first_call_equals_prepare_then_score(version: str) -> None:
     """pdm_score on a fresh scene prepares and scores in one call (one map pass for the PDM-Closed reference,
-    the human and the proposal): bit for bit what prepare() followed by score() gives, for every case."""
+    the human and the proposal): bit for bit what a kept prepare() handle gives, with either map index."""
     rng = np.random.default_rng(5)
     for case in CASES:
         scene = load_metric_cache(shared_dir() / "navsim_vectors" / case["files"][version])
         base = np.asarray(case["trajectory"]["poses"])
         traj = base + rng.normal(scale=[0.5, 0.3, 0.03], size=base.shape).cumsum(axis=0)
         first = pdm_score(scene, traj, details=True)  # the fresh-scene path
-        prepared = scene.__dict__["_prepared"][(1 if version == "v1" else 2, False)]
-        again = prepared.score(np.ascontiguousarray(traj), 0.5, True)  # the prepared-scene path
-        scene.__dict__.pop("_prepared")
-        separate = prepare(scene).score(np.ascontiguousarray(traj), 0.5, True)
-        for key, want in separate.items():
-            for got in (first.get(key, first["debug"].get(key)), again[key]):
-                if isinstance(want, dict):
-                    assert got == want, key
-                else:
-                    np.testing.assert_array_equal(np.asarray(got), np.asarray(want), err_msg=key)
+        for dense in (False, True):
+            handle = prepare(scene, dense_index=dense)
+            _assert_same(pdm_score(handle, traj, details=True), first)
+            _assert_same(pdm_score(handle, traj, details=True), first)  # the handle is not consumed

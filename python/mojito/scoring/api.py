@@ -1,66 +1,90 @@
-"""`pdm_score` / `pdm_score_many`: the NAVSIM PDM score of trajectories, computed by the C++ core.
+"""`prepare` / `pdm_score` / `pdm_score_many`: the NAVSIM PDM score of trajectories, computed by the C++ core.
 
-The official result columns (NAVSIM v1.1 `PDMResults`, v2.2 `pdm_score()` rows) are returned per version:
-- v1: no_at_fault_collisions, drivable_area_compliance, ego_progress, time_to_collision_within_bound, comfort,
-  driving_direction_compliance (weight 0), score (= PDMS).
-- v2: no_at_fault_collisions, drivable_area_compliance, driving_direction_compliance,
-  traffic_light_compliance, ego_progress, time_to_collision_within_bound, lane_keeping, history_comfort,
-  multiplicative_metrics_prod, pdm_score (NAVSIM's own column: computed before the human filter), and score
-  = NC·DAC·DDC·TLC·(5EP+5TTC+2LK+2HC)/14 from the post-filter values (the one-stage final score without
-  EC). With `previous`, also two_frame_extended_comfort and epdms (the /16 form with EC).
+A `ScoringScene` is plain data. `prepare(scene, version)` builds the C++ side once (spatial index, the
+simulated and scored PDM-Closed reference, v2's human) and returns a `PreparedScene` handle that the caller
+keeps: pass it instead of the scene to score more proposals without preparing again. Given a
+`ScoringScene`, `pdm_score` / `pdm_score_many` prepare it, score, and discard the preparation (nothing is
+cached on the scene).
+
+The columns returned per version are `metrics.V1_COLUMNS` / `metrics.V2_COLUMNS` (NAVSIM v1.1 `PDMResults`,
+v2.2 `pdm_score()` rows). v2's `pdm_score` is NAVSIM's own column (computed before the human filter) and
+`score` = NC·DAC·DDC·TLC·(5EP+5TTC+2LK+2HC)/14 from the post-filter values (the one-stage final score
+without EC). With `previous`, also two_frame_extended_comfort and epdms (the /16 form with EC).
+
+Trajectories are (T, 3) poses (x, y, heading) of real numbers: numpy arrays, nested lists or torch tensors
+(detached and moved to the CPU; scores carry no gradient). Bool, complex and string data raise TypeError,
+wrong shapes ValueError; values outside the scorer's bounds raise ValueError naming the field.
 """
 
 from __future__ import annotations
 
-from typing import Sequence
+from dataclasses import dataclass, field
+from typing import Any, Sequence
 
 import numpy as np
 
 from mojito import _core
+from mojito.scoring.metrics import (  # noqa: F401 - the column tuples stay importable from here
+    EC_COLUMNS,
+    EC_KEY,
+    V1_COLUMNS,
+    V2_COLUMNS,
+    frame_gap_reason,
+    frame_gap_s,
+    result_columns,
+    weighted_score,
+)
 from mojito.scoring.scene import ScoringScene
-
-V1_COLUMNS = (
-    "no_at_fault_collisions", "drivable_area_compliance", "ego_progress",
-    "time_to_collision_within_bound", "comfort", "driving_direction_compliance", "score",
-)  # fmt: skip
-V2_COLUMNS = (
-    "no_at_fault_collisions", "drivable_area_compliance", "driving_direction_compliance",
-    "traffic_light_compliance", "ego_progress", "time_to_collision_within_bound", "lane_keeping",
-    "history_comfort", "multiplicative_metrics_prod", "pdm_score", "score",
-)  # fmt: skip
-EC_COLUMNS = ("two_frame_extended_comfort", "epdms")
 
 # Few proposals: no map index (each evaluation walks the map polygons' edges once for all its points; cheap
 # to set up); batches: a classified grid over the whole map with this many cells along its longer side
 # (more cells answer more point queries without an edge test). Same answers either way.
 INDEX_CELLS_DENSE = 192
+DENSE_BATCH = 64  # pdm_score_many of a ScoringScene builds the grid from this many proposals on
 
 
-def _version(scene: ScoringScene, version: str | None) -> int:
+@dataclass(frozen=True, eq=False)
+class PreparedScene:
+    """A scene prepared for scoring with one NAVSIM version; immutable, safe to share between threads.
+
+    Keep it and pass it to `pdm_score` / `pdm_score_many` in place of the `ScoringScene`; it holds the
+    C++ scene (and keeps it alive), the scene's identity for extended-comfort pairing, and nothing else."""
+
+    version: str  # "v1" or "v2"
+    token: str
+    log_name: str
+    timepoint_us: int
+    dense_index: bool  # a grid over the whole map (faster per proposal, slower to build)
+    native: Any = field(repr=False)  # the private _core.PreparedScene
+
+    @property
+    def pdm_simulated_states(self) -> np.ndarray:
+        """(41, 11) PDM-Closed states as re-simulated by the scorer."""
+        return self.native.pdm_simulated_states
+
+    @property
+    def human_simulated_states(self) -> np.ndarray:
+        """(41, 11) simulated human states of the v2 filter ((0, 11) when there is none)."""
+        return self.native.human_simulated_states
+
+    @property
+    def pdm_metrics(self) -> dict[str, float]:
+        """PDM-Closed's NC, DAC, DDC, TLC and raw progress (the metrics of its EP normalisation)."""
+        return self.native.pdm_metrics
+
+
+def _version(scene: ScoringScene | PreparedScene, version: str | None) -> str:
+    if isinstance(scene, PreparedScene):
+        if version is not None and version != scene.version:
+            raise ValueError(f"the scene was prepared for {scene.version}, not {version!r}")
+        return scene.version
     v = scene.version if version is None else version
     if v not in ("v1", "v2"):
         raise ValueError(f"version must be 'v1' or 'v2', got {v!r}")
-    return 1 if v == "v1" else 2
+    return v
 
 
-def prepare(scene: ScoringScene, version: str | None = None, *, dense_index: bool = False) -> _core.PreparedScene:
-    """The C++ scene (spatial index, simulated PDM-Closed and human), cached on the scene object.
-
-    dense_index: a fine grid over the whole map, slower to build but faster per proposal (used for batches);
-    otherwise no map index: each evaluation walks the polygons' edges once (same answers everywhere).
-    A `ScoringScene` is treated as immutable once scored; call `scene.__dict__.pop('_prepared', None)` after
-    editing one in place."""
-    v = _version(scene, version)
-    cache = scene.__dict__.setdefault("_prepared", {})
-    key = (v, dense_index)
-    if key in cache:
-        return cache[key]
-    prepared = _core.PreparedScene(_core_scene(scene), v, INDEX_CELLS_DENSE, dense_index)
-    cache[key] = prepared
-    return prepared
-
-
-def _core_scene(scene: ScoringScene):
+def _core_scene(scene: ScoringScene) -> Any:
     """The C++ Scene of a ScoringScene (its arrays, validated by the C++ scorer when it is prepared)."""
     if any("red_light" in t for t in scene.track_tokens):  # NAVSIM would skip such tracks entirely
         raise ValueError("track tokens containing 'red_light' are reserved for red-light polygons")
@@ -78,25 +102,61 @@ def _core_scene(scene: ScoringScene):
     )  # fmt: skip
 
 
-def _check_trajectory(trajectory) -> np.ndarray:
-    t = np.asarray(trajectory, dtype=np.float64)
-    if t.ndim != 2 or t.shape[1] != 3 or len(t) == 0:
-        raise ValueError(f"trajectory must be (T, 3) poses (x, y, heading), got shape {t.shape}")
-    # NaN / infinite values: the C++ binding rejects them with the same ValueError while copying the poses
-    return np.ascontiguousarray(t)
+def _handle(scene: ScoringScene, version: str, dense_index: bool, native: Any) -> PreparedScene:
+    return PreparedScene(version, scene.token, scene.log_name, int(scene.timepoint_us), dense_index, native)
 
 
-def _columns(raw: dict, version: int) -> dict[str, float]:
-    names = V1_COLUMNS if version == 1 else V2_COLUMNS
-    return {k: float(raw[k]) for k in names}
+def prepare(scene: ScoringScene, version: str | None = None, *, dense_index: bool = False) -> PreparedScene:
+    """The scene prepared for scoring with `version` (default: the scene's own).
+
+    dense_index: a fine grid over the whole map, slower to build but faster per proposal (for batches);
+    otherwise no map index: each evaluation walks the polygons' edges once (same answers either way).
+    The handle does not follow later edits of `scene`: prepare again after changing it."""
+    v = _version(scene, version)
+    native = _core.PreparedScene(_core_scene(scene), 1 if v == "v1" else 2, INDEX_CELLS_DENSE, dense_index)
+    return _handle(scene, v, dense_index, native)
+
+
+def _poses(value: Any, name: str, ndim: int = 2) -> np.ndarray:
+    """Trajectory poses as a dense float64 array: (T, 3) (ndim 2) or (K, T, 3) (ndim 3)."""
+    if type(value).__module__.startswith("torch") and hasattr(value, "detach"):
+        value = value.detach().cpu()  # a tensor that requires grad has no numpy view
+    arr = np.asarray(value)
+    if arr.dtype.kind not in "fiu":
+        raise TypeError(f"{name} must hold real numbers (float or int), got dtype {arr.dtype}")
+    shape = "(T, 3)" if ndim == 2 else "(K, T, 3)"
+    if arr.ndim != ndim or arr.shape[-1] != 3 or arr.shape[-2] == 0:
+        raise ValueError(f"{name} must be {shape} poses (x, y, heading), got shape {arr.shape}")
+    return np.ascontiguousarray(arr, dtype=np.float64)
+
+
+def extended_comfort(now_states: np.ndarray, previous_states: np.ndarray, dt_s: float) -> float:
+    """Two-frame extended comfort (1.0 or 0.0) of the simulated states of a frame and of the frame dt_s
+    earlier (`debug["simulated_states"]` of pdm_score(details=True)); ValueError where NAVSIM cannot pair
+    them (metrics.frame_gap_reason)."""
+    reason = frame_gap_reason(dt_s)
+    if reason:
+        raise ValueError(reason)
+    return _core.extended_comfort(now_states, previous_states, dt_s)
+
+
+def _score_one(scene: ScoringScene | PreparedScene, traj: np.ndarray, version: str, interval: float,
+               full: bool) -> dict:  # fmt: skip
+    """The binding's result dict of one trajectory; a ScoringScene is prepared and scored in one call (the
+    reference and the proposal share one pass over the map) and the preparation discarded."""
+    if isinstance(scene, PreparedScene):
+        return scene.native.score(traj, interval, full)
+    v = 1 if version == "v1" else 2
+    _, raw = _core.prepare_and_score(_core_scene(scene), v, INDEX_CELLS_DENSE, False, traj, interval, full)
+    return raw
 
 
 def pdm_score(
-    scene: ScoringScene,
-    trajectory,
+    scene: ScoringScene | PreparedScene,
+    trajectory: Any,
     *,
     version: str | None = None,
-    previous: tuple[ScoringScene, object] | None = None,
+    previous: tuple[ScoringScene | PreparedScene, Any] | None = None,
     interval: float = 0.5,
     details: bool = False,
 ) -> dict:
@@ -104,42 +164,34 @@ def pdm_score(
 
     `previous=(scene_prev, trajectory_prev)` (v2): the frame 0.5 s earlier of the same log; adds
     `two_frame_extended_comfort` and `epdms`. `details=True` adds diagnostics under "debug"."""
-    traj = _check_trajectory(trajectory)
+    traj = _poses(trajectory, "trajectory")
     v = _version(scene, version)
     # the diagnostics and simulated states only where they are read (details, extended comfort)
     full = details or previous is not None
-    cache = scene.__dict__.setdefault("_prepared", {})
-    prepared = cache.get((v, False))
-    if prepared is None:
-        # a fresh scene: prepared (PDM-Closed simulated and scored) and scored in one call, the reference and
-        # the proposal sharing one pass over the map polygons; the same results as prepare() then score()
-        prepared, raw = _core.prepare_and_score(_core_scene(scene), v, INDEX_CELLS_DENSE, False, traj, interval, full)
-        cache[(v, False)] = prepared
-    else:
-        raw = prepared.score(traj, interval, full)
-    out: dict = _columns(raw, v)
+    raw = _score_one(scene, traj, v, interval, full)
+    out: dict = {k: float(raw[k]) for k in result_columns(v)}
     if previous is not None:
-        if v != 2:
+        if v != "v2":
             raise ValueError("extended comfort (previous=...) is a v2 metric")
         prev_scene, prev_traj = previous
         if prev_scene.log_name != scene.log_name:
             raise ValueError("the previous scene must come from the same log")
-        dt = (scene.timepoint_us - prev_scene.timepoint_us) * 1e-6
-        prev_raw = prepare(prev_scene, "v2").score(_check_trajectory(prev_traj), interval)
-        ec = _core.extended_comfort(raw["simulated_states"], prev_raw["simulated_states"], dt)
-        out["two_frame_extended_comfort"] = ec
-        out["epdms"] = out["multiplicative_metrics_prod"] * (
-            5 * out["ego_progress"] + 5 * out["time_to_collision_within_bound"] + 2 * out["lane_keeping"]
-            + 2 * out["history_comfort"] + 2 * ec
-        ) / 16.0  # fmt: skip
+        dt = frame_gap_s(prev_scene.timepoint_us, scene.timepoint_us)
+        reason = frame_gap_reason(dt)
+        if reason:
+            raise ValueError(reason)
+        prev_raw = _score_one(prev_scene, _poses(prev_traj, "previous trajectory"), _version(prev_scene, "v2"),
+                              interval, True)  # fmt: skip
+        out[EC_KEY] = _core.extended_comfort(raw["simulated_states"], prev_raw["simulated_states"], dt)
+        out["epdms"] = weighted_score(out, "v2")
     if details:
         out["debug"] = {k: raw[k] for k in raw if k not in out}
     return out
 
 
 def pdm_score_many(
-    scenes: ScoringScene | Sequence[ScoringScene],
-    trajectories,
+    scenes: ScoringScene | PreparedScene | Sequence[ScoringScene | PreparedScene],
+    trajectories: Any,
     *,
     version: str | None = None,
     interval: float = 0.5,
@@ -147,24 +199,21 @@ def pdm_score_many(
 ) -> dict[str, np.ndarray] | list[dict[str, float]]:
     """Many proposals of one scene, or one trajectory per scene, scored in parallel in C++.
 
-    - one scene + (K, T, 3) trajectories -> dict of (K,) arrays (official column names);
+    - one scene + (K, T, 3) trajectories -> dict of (K,) arrays (the version's columns); a ScoringScene
+      is prepared for the call (with the dense map grid from 64 proposals on), a PreparedScene reused;
     - a sequence of N scenes + N (T, 3) trajectories -> list of N result dicts.
     Results do not depend on `num_threads` (<= 0: all cores)."""
-    if isinstance(scenes, ScoringScene):
-        t = np.asarray(trajectories, dtype=np.float64)
-        if t.ndim != 3 or t.shape[2] != 3 or t.shape[1] == 0:
-            raise ValueError(f"trajectories must be (K, T, 3), got shape {t.shape}")
-        if not np.all(np.isfinite(t)):  # before the scene is prepared (the binding would say the same after)
-            raise ValueError("trajectory holds NaN or infinite values")
-        v = 1 if (version or scenes.version) == "v1" else 2
-        prepared = prepare(scenes, version, dense_index=len(t) >= 64)
-        raw = prepared.score_many(np.ascontiguousarray(t), interval, num_threads)
-        names = V1_COLUMNS if v == 1 else V2_COLUMNS
-        return {k: np.asarray(raw[k]) for k in names}
+    if isinstance(scenes, (ScoringScene, PreparedScene)):
+        t = _poses(trajectories, "trajectories", ndim=3)
+        prepared = scenes if isinstance(scenes, PreparedScene) else prepare(scenes, version, dense_index=len(t) >= DENSE_BATCH)
+        v = _version(prepared, version)
+        raw = prepared.native.score_many(t, interval, num_threads)
+        return {k: np.asarray(raw[k]) for k in result_columns(v)}
     scenes = list(scenes)
-    trajs = [_check_trajectory(t) for t in trajectories]
+    trajs = [_poses(t, f"trajectories[{i}]") for i, t in enumerate(trajectories)]
     if len(trajs) != len(scenes):
         raise ValueError(f"{len(scenes)} scenes but {len(trajs)} trajectories")
-    prepared = [prepare(s, version) for s in scenes]
-    raws = _core.score_scenes(prepared, trajs, interval, num_threads)
-    return [_columns(r, 1 if (version or s.version) == "v1" else 2) for r, s in zip(raws, scenes)]
+    prepared = [s if isinstance(s, PreparedScene) else prepare(s, version) for s in scenes]
+    versions = [_version(p, version) for p in prepared]
+    raws = _core.score_scenes([p.native for p in prepared], trajs, interval, num_threads)
+    return [{k: float(r[k]) for k in result_columns(v)} for r, v in zip(raws, versions)]
