@@ -10,6 +10,8 @@
 #include <pybind11/pybind11.h>
 #include <pybind11/stl.h>
 
+#include <algorithm>
+#include <array>
 #include <cstring>
 #include <memory>
 #include <string>
@@ -116,56 +118,86 @@ sc::IndexOptions index_of(int index_cells, bool map_index) {
   return {map_index ? sc::MapIndex::Region::kMap : sc::MapIndex::Region::kNone, index_cells};
 }
 
-/// The Scene from the Python ScoringScene's arrays (names as its fields); optional parts may be None.
-std::shared_ptr<sc::Scene> make_scene(bool original, std::int64_t timepoint_us, const py::handle& ego_state,
-                                      const py::handle& pdm_states, const py::handle& pdm_times_us,
-                                      const py::handle& track_types, const py::handle& track_is_agent,
-                                      const py::handle& track_velocity, int num_steps, const py::handle& box_step,
-                                      const py::handle& box_track, const py::handle& box_corners,
-                                      const py::handle& map_xy, const py::handle& map_ring_start,
-                                      const py::handle& map_poly_ring_start, const py::handle& map_layers,
-                                      const std::vector<std::string>& map_ids,
-                                      const std::vector<std::string>& route_lane_ids, const py::handle& centerline,
-                                      const py::handle& red_xy, const py::handle& red_ring_start,
-                                      const py::handle& red_poly_ring_start, const py::handle& red_light_step,
-                                      const py::object& human_trajectory, double human_interval,
-                                      const py::object& past_states, const py::object& past_times_us) {
+/// The keyword arguments of Scene(...), named as the Python ScoringScene's fields; the last four are optional.
+enum SceneArg : int {
+  kOriginal, kTimepoint, kEgo, kPdmStates, kPdmTimes, kTrackTypes, kTrackIsAgent, kTrackVelocity, kNumSteps,
+  kBoxStep, kBoxTrack, kBoxCorners, kMapXy, kMapRings, kMapPolys, kMapLayers, kMapIds, kRouteLaneIds, kCenterline,
+  kRedXy, kRedRings, kRedPolys, kRedStep, kHumanTrajectory, kHumanInterval, kPastStates, kPastTimes, kNumSceneArgs
+};  // clang-format off
+constexpr const char* kSceneArgNames[kNumSceneArgs] = {
+    "original", "timepoint_us", "ego_state", "pdm_states", "pdm_times_us", "track_types", "track_is_agent",
+    "track_velocity", "num_steps", "box_step", "box_track", "box_corners", "map_xy", "map_ring_start",
+    "map_poly_ring_start", "map_layers", "map_ids", "route_lane_ids", "centerline", "red_xy", "red_ring_start",
+    "red_poly_ring_start", "red_light_step", "human_trajectory", "human_interval", "past_states", "past_times_us"};
+constexpr int kFirstOptional = kHumanTrajectory;
+
+/// The names as interned Python strings, made once (under the GIL) and never released, as ResultKeys below:
+/// reading the keyword dict then costs one probe with a cached hash per argument.
+const std::array<py::handle, kNumSceneArgs>& scene_arg_names() {
+  static const auto names = [] {
+    std::array<py::handle, kNumSceneArgs> out;
+    for (int i = 0; i < kNumSceneArgs; ++i) out[i] = py::handle(PyUnicode_InternFromString(kSceneArgNames[i]));
+    return out;
+  }();
+  return names;
+}
+
+/// The Scene from keyword arguments (TypeError for a missing, unknown or non-numeric one; optional ones may
+/// be None or absent).
+std::shared_ptr<sc::Scene> make_scene(const py::kwargs& kwargs) {
+  const auto& names = scene_arg_names();
+  std::array<py::handle, kNumSceneArgs> a;
+  Py_ssize_t found = 0;
+  for (int i = 0; i < kNumSceneArgs; ++i) {
+    PyObject* v = PyDict_GetItemWithError(kwargs.ptr(), names[i].ptr());  // borrowed
+    if (!v && PyErr_Occurred()) throw py::error_already_set();
+    if (v) a[i] = v, ++found;
+    else if (i < kFirstOptional) throw py::type_error(std::string("Scene() missing keyword argument '") + kSceneArgNames[i] + "'");
+  }
+  if (found != PyDict_Size(kwargs.ptr()))
+    for (auto item : kwargs)
+      if (std::find(std::begin(kSceneArgNames), std::end(kSceneArgNames), py::str(item.first).cast<std::string>()) ==
+          std::end(kSceneArgNames))
+        throw py::type_error("Scene() got an unexpected keyword argument '" + py::str(item.first).cast<std::string>() + "'");
+  const auto given = [&](int i) { return a[i] && !a[i].is_none(); };
+
   auto s = std::make_shared<sc::Scene>();
-  s->original = original;
-  s->t0_us = timepoint_us;
-  const auto ego = typed<double>(ego_state, "ego_state");
+  s->original = a[kOriginal].cast<bool>();
+  s->t0_us = a[kTimepoint].cast<std::int64_t>();
+  const auto ego = typed<double>(a[kEgo], "ego_state");
   std::memcpy(s->ego.data(), shaped(ego, {sc::STATE_SIZE}, "ego_state").data(), sizeof(sc::State));
-  s->pdm_states = states_of(pdm_states, "pdm_states");
-  s->pdm_times_us = vector_of<std::int64_t>(pdm_times_us, "pdm_times_us");
-  s->track_type = vector_of<std::int8_t>(track_types, "track_types");
-  s->track_is_agent = copied<std::uint8_t>(shaped(typed<bool>(track_is_agent, "track_is_agent"), {-1}, "track_is_agent"));
-  s->track_velocity = points_of(track_velocity, "track_velocity");
-  s->num_steps = num_steps;
-  const auto steps = typed<std::int32_t>(box_step, "box_step");
-  s->step_box_start = sc::step_offsets(shaped(steps, {-1}, "box_step").data(), steps.size(), num_steps, "box_step");
-  s->box_track = vector_of<std::int32_t>(box_track, "box_track");
-  const auto corners = typed<double>(box_corners, "box_corners");
+  s->pdm_states = states_of(a[kPdmStates], "pdm_states");
+  s->pdm_times_us = vector_of<std::int64_t>(a[kPdmTimes], "pdm_times_us");
+  s->track_type = vector_of<std::int8_t>(a[kTrackTypes], "track_types");
+  s->track_is_agent = copied<std::uint8_t>(shaped(typed<bool>(a[kTrackIsAgent], "track_is_agent"), {-1}, "track_is_agent"));
+  s->track_velocity = points_of(a[kTrackVelocity], "track_velocity");
+  s->num_steps = a[kNumSteps].cast<int>();
+  const auto steps = typed<std::int32_t>(a[kBoxStep], "box_step");
+  s->step_box_start = sc::step_offsets(shaped(steps, {-1}, "box_step").data(), steps.size(), s->num_steps, "box_step");
+  s->box_track = vector_of<std::int32_t>(a[kBoxTrack], "box_track");
+  const auto corners = typed<double>(a[kBoxCorners], "box_corners");
   s->box_corners = copied<std::array<sc::Vec2, 4>>(shaped(corners, {-1, 4, 2}, "box_corners"), 8);
-  s->map = polygons_of(map_xy, map_ring_start, map_poly_ring_start, "map");
-  s->map_layer = vector_of<std::int8_t>(map_layers, "map_layers");
-  s->map_on_route = sc::route_flags(s->map_layer, map_ids, route_lane_ids);
-  const auto line = typed<double>(centerline, "centerline");
+  s->map = polygons_of(a[kMapXy], a[kMapRings], a[kMapPolys], "map");
+  s->map_layer = vector_of<std::int8_t>(a[kMapLayers], "map_layers");
+  s->map_on_route = sc::route_flags(s->map_layer, a[kMapIds].cast<std::vector<std::string>>(),
+                                    a[kRouteLaneIds].cast<std::vector<std::string>>());
+  const auto line = typed<double>(a[kCenterline], "centerline");
   if (line.ndim() != 2 || line.shape(1) < 2) throw py::value_error("centerline: expected (C, 2) points or (C, 3) poses");
   const auto rows = line.unchecked<2>();
   s->centerline.resize(static_cast<std::size_t>(line.shape(0)));
   for (py::ssize_t i = 0; i < line.shape(0); ++i) s->centerline[i] = {rows(i, 0), rows(i, 1)};
-  s->red_lights = polygons_of(red_xy, red_ring_start, red_poly_ring_start, "red");
-  const auto red_steps = typed<std::int32_t>(red_light_step, "red_light_step");
+  s->red_lights = polygons_of(a[kRedXy], a[kRedRings], a[kRedPolys], "red");
+  const auto red_steps = typed<std::int32_t>(a[kRedStep], "red_light_step");
   s->step_red_start =
-      sc::step_offsets(shaped(red_steps, {-1}, "red_light_step").data(), red_steps.size(), num_steps, "red_light_step");
-  if (!human_trajectory.is_none()) {
-    const auto h = typed<double>(human_trajectory, "human_trajectory");
+      sc::step_offsets(shaped(red_steps, {-1}, "red_light_step").data(), red_steps.size(), s->num_steps, "red_light_step");
+  if (given(kHumanTrajectory)) {
+    const auto h = typed<double>(a[kHumanTrajectory], "human_trajectory");
     shaped(h, {-1, 3}, "human_trajectory");
     s->human_poses = poses_view(h, 0, h.shape(0));
   }
-  s->human_interval = human_interval;
-  if (!past_states.is_none()) s->past_states = states_of(past_states, "past_states");
-  if (!past_times_us.is_none()) s->past_times_us = vector_of<std::int64_t>(past_times_us, "past_times_us");
+  if (given(kHumanInterval)) s->human_interval = a[kHumanInterval].cast<double>();
+  if (given(kPastStates)) s->past_states = states_of(a[kPastStates], "past_states");
+  if (given(kPastTimes)) s->past_times_us = vector_of<std::int64_t>(a[kPastTimes], "past_times_us");
   return s;
 }
 
@@ -275,14 +307,11 @@ void scoring(py::module_& m) {
   py::class_<sc::Scene, std::shared_ptr<sc::Scene>>(
       m, "Scene",
       "One scene's arrays in C++ (private: use mojito.scoring.prepare). Validated when a PreparedScene is built.")
-      .def(py::init(&make_scene), py::kw_only(), py::arg("original"), py::arg("timepoint_us"), py::arg("ego_state"),
-           py::arg("pdm_states"), py::arg("pdm_times_us"), py::arg("track_types"), py::arg("track_is_agent"),
-           py::arg("track_velocity"), py::arg("num_steps"), py::arg("box_step"), py::arg("box_track"),
-           py::arg("box_corners"), py::arg("map_xy"), py::arg("map_ring_start"), py::arg("map_poly_ring_start"),
-           py::arg("map_layers"), py::arg("map_ids"), py::arg("route_lane_ids"), py::arg("centerline"),
-           py::arg("red_xy"), py::arg("red_ring_start"), py::arg("red_poly_ring_start"), py::arg("red_light_step"),
-           py::arg("human_trajectory") = py::none(), py::arg("human_interval") = 0.5,
-           py::arg("past_states") = py::none(), py::arg("past_times_us") = py::none())
+      .def(py::init(&make_scene),
+           "Scene(*, original, timepoint_us, ego_state, pdm_states, pdm_times_us, track_types, track_is_agent, "
+           "track_velocity, num_steps, box_step, box_track, box_corners, map_xy, map_ring_start, map_poly_ring_start, "
+           "map_layers, map_ids, route_lane_ids, centerline, red_xy, red_ring_start, red_poly_ring_start, "
+           "red_light_step, human_trajectory=None, human_interval=0.5, past_states=None, past_times_us=None)")
       .def_property_readonly("num_steps", [](const sc::Scene& s) { return s.num_steps; })
       .def_property_readonly("num_map_polygons", [](const sc::Scene& s) { return s.map.size(); });
 

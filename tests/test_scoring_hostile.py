@@ -196,6 +196,10 @@ def test_core_scene_refuses_non_numeric_arrays() -> None:
             _core.Scene(**{**args, key: bad})
     with pytest.raises(ValueError, match=r"box_corners: expected shape \(N, 4, 2\)"):
         _core.Scene(**{**args, "box_corners": np.zeros((3, 4))})
+    with pytest.raises(TypeError, match="unexpected keyword argument 'ego'"):
+        _core.Scene(**args, ego=scene.ego_state)
+    with pytest.raises(TypeError, match="missing keyword argument 'centerline'"):
+        _core.Scene(**{k: v for k, v in args.items() if k != "centerline"})
 
 
 # ---------------------------------------------------------------------------------------------------------

@@ -128,7 +128,8 @@ void MapIndex::build_grid(const std::vector<PolygonView>& views, const AABB& all
 }
 
 /// hits = the map polygons strictly containing p (classified grid, exact test in boundary cells).
-void MapIndex::point_hits(const Vec2& p, std::vector<int>& hits) const {
+// flatten: the polygon tests inlined into the query loop, the hot path of many proposals (GCC and Clang)
+[[gnu::flatten]] void MapIndex::point_hits(const Vec2& p, std::vector<int>& hits) const {
   hits.clear();
   const double fx = (p.x - grid_x0_) / grid_cell_, fy = (p.y - grid_y0_) / grid_cell_;  // floor = truncation >= 0
   if (!(fx >= 0.0 && fy >= 0.0 && fx < grid_nx_ && fy < grid_ny_)) {

@@ -119,9 +119,11 @@ def prepare(scene: ScoringScene, version: str | None = None, *, dense_index: boo
 
 def _poses(value: Any, name: str, ndim: int = 2) -> np.ndarray:
     """Trajectory poses as a dense float64 array: (T, 3) (ndim 2) or (K, T, 3) (ndim 3)."""
-    if type(value).__module__.startswith("torch") and hasattr(value, "detach"):
-        value = value.detach().cpu()  # a tensor that requires grad has no numpy view
-    arr = np.asarray(value)
+    if not isinstance(value, np.ndarray):
+        if type(value).__module__.startswith("torch") and hasattr(value, "detach"):
+            value = value.detach().cpu()  # a tensor that requires grad has no numpy view
+        value = np.asarray(value)
+    arr = value
     if arr.dtype.kind not in "fiu":
         raise TypeError(f"{name} must hold real numbers (float or int), got dtype {arr.dtype}")
     shape = "(T, 3)" if ndim == 2 else "(K, T, 3)"
