@@ -3,8 +3,10 @@
 Measures, per version, on every case (median over repeats, then median / p10 / p90 over cases):
 - `first call`: pdm_score on a freshly loaded scene (builds the C++ scene: spatial index, PDM-Closed and
   human simulation, then scores) — the like-for-like comparison with one official `pdm_score` call;
-- `proposal`: one more pdm_score call on the same scene (the PDM-Closed reference already simulated);
-- 4,096 proposals of one scene through pdm_score_many (1 and 2 threads);
+- `proposal`: one more pdm_score call on a kept `prepare()` handle (the PDM-Closed reference already
+  simulated);
+- 4,096 proposals of one scene through pdm_score_many on a `prepare(dense_index=True)` handle (1 and 2
+  threads);
 - loading a metric-cache file (lzma + restricted unpickling into arrays).
 Run: .venv/bin/python benchmarks/bench_scoring.py [--repeats 5]
 """
@@ -22,7 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
-from mojito.scoring import load_metric_cache, pdm_score, pdm_score_many
+from mojito.scoring import load_metric_cache, pdm_score, pdm_score_many, prepare
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -62,8 +64,8 @@ def main() -> int:
                 fresh = [load_metric_cache(path) for _ in range(args.repeats)]
                 it = iter(fresh)
                 first.append(_median_ms(lambda: pdm_score(next(it), poses), args.repeats, clock))
-                scene = fresh[0]
-                proposal.append(_median_ms(lambda: pdm_score(scene, poses), 3 * args.repeats, clock))
+                handle = prepare(fresh[0])
+                proposal.append(_median_ms(lambda: pdm_score(handle, poses), 3 * args.repeats, clock))
             print(f"[{clock_name}] {version}: first call {_summary(first)} | proposal {_summary(proposal)} | "
                   f"cache load {_summary(load)}")
 
@@ -72,9 +74,7 @@ def main() -> int:
     base = np.asarray(case["trajectory"]["poses"])
     props = base[None] + rng.normal(scale=[0.5, 0.3, 0.03], size=(args.proposals, 8, 3)).cumsum(axis=1)
     for version in ("v1", "v2"):
-        scene = load_metric_cache(args.vectors / case["files"][version])
-        pdm_score(scene, base)  # prepare once
-        pdm_score_many(scene, props[:64])  # builds the dense index once
+        scene = prepare(load_metric_cache(args.vectors / case["files"][version]), dense_index=True)
         for threads in (1, 2):
             wall = _median_ms(lambda: pdm_score_many(scene, props, num_threads=threads), 3)
             cpu = _median_ms(lambda: pdm_score_many(scene, props, num_threads=threads), 3, time.process_time)
