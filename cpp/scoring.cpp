@@ -6,6 +6,9 @@
 // string and object arrays raise TypeError rather than being cast. A `Scene` copies each array once into
 // its own storage (memcpy of the dense buffer); a PreparedScene shares that Scene, never copies it.
 // Trajectories are read in place (a row-major Eigen map over the numpy buffer) while scoring.
+//
+// About 500 lines, over the usual 400: the scorer's whole Python face (Scene conversion, result dicts, and
+// the kernels exposed for the differential tests) is this one file; none of it is an algorithm.
 #include <pybind11/numpy.h>
 #include <pybind11/pybind11.h>
 #include <pybind11/stl.h>

@@ -219,6 +219,13 @@ def test_non_numeric_trajectories_raise_type_error(bad) -> None:
         prepare(straight_scene()).native.score(bad, 0.5, False)
 
 
+def test_non_scenes_raise_type_error() -> None:
+    with pytest.raises(TypeError, match="ScoringScene or a PreparedScene, got dict"):
+        pdm_score({"token": "t"}, cv(5.0))
+    with pytest.raises(TypeError, match="prepare\\(\\) takes a ScoringScene, got PreparedScene"):
+        prepare(prepare(straight_scene()))
+
+
 @pytest.mark.parametrize("shape", [(8,), (8, 2), (0, 3), (2, 8, 3), (8, 4)])
 def test_wrong_trajectory_shapes_raise_value_error(shape) -> None:
     with pytest.raises(ValueError, match=r"\(T, 3\)"):

@@ -39,7 +39,6 @@ class Polyline {
   double distance_all(const Vec2& p) const;
 
   std::size_t size() const { return pts_.size(); }
-  bool has_grid() const { return nx_ > 0; }
 
  private:
   void build_grid();

@@ -74,6 +74,8 @@ class PreparedScene:
 
 
 def _version(scene: ScoringScene | PreparedScene, version: str | None) -> str:
+    if not isinstance(scene, (ScoringScene, PreparedScene)):
+        raise TypeError(f"expected a ScoringScene or a PreparedScene, got {type(scene).__name__}")
     if isinstance(scene, PreparedScene):
         if version is not None and version != scene.version:
             raise ValueError(f"the scene was prepared for {scene.version}, not {version!r}")
@@ -112,6 +114,8 @@ def prepare(scene: ScoringScene, version: str | None = None, *, dense_index: boo
     dense_index: a fine grid over the whole map, slower to build but faster per proposal (for batches);
     otherwise no map index: each evaluation walks the polygons' edges once (same answers either way).
     The handle does not follow later edits of `scene`: prepare again after changing it."""
+    if not isinstance(scene, ScoringScene):
+        raise TypeError(f"prepare() takes a ScoringScene, got {type(scene).__name__}")
     v = _version(scene, version)
     native = _core.PreparedScene(_core_scene(scene), 1 if v == "v1" else 2, INDEX_CELLS_DENSE, dense_index)
     return _handle(scene, v, dense_index, native)
@@ -123,7 +127,7 @@ def _poses(value: Any, name: str, ndim: int = 2) -> np.ndarray:
         if type(value).__module__.startswith("torch") and hasattr(value, "detach"):
             value = value.detach().cpu()  # a tensor that requires grad has no numpy view
         value = np.asarray(value)
-    arr = value
+    arr: np.ndarray = value
     if arr.dtype.kind not in "fiu":
         raise TypeError(f"{name} must hold real numbers (float or int), got dtype {arr.dtype}")
     shape = "(T, 3)" if ndim == 2 else "(K, T, 3)"
@@ -207,7 +211,9 @@ def pdm_score_many(
     Results do not depend on `num_threads` (<= 0: all cores)."""
     if isinstance(scenes, (ScoringScene, PreparedScene)):
         t = _poses(trajectories, "trajectories", ndim=3)
-        prepared = scenes if isinstance(scenes, PreparedScene) else prepare(scenes, version, dense_index=len(t) >= DENSE_BATCH)
+        prepared = scenes
+        if isinstance(scenes, ScoringScene):
+            prepared = prepare(scenes, version, dense_index=len(t) >= DENSE_BATCH)
         v = _version(prepared, version)
         raw = prepared.native.score_many(t, interval, num_threads)
         return {k: np.asarray(raw[k]) for k in result_columns(v)}
