@@ -1,4 +1,4 @@
-"""Issue 7's measured bars: command following at junctions, sample diversity, and attention-capture overhead.
+"""The capabilities' measured figures: command following at junctions, sample diversity, and attention-capture overhead.
 
     .venv/bin/python benchmarks/bench_capabilities.py --checkpoint runs/demo/mojito/checkpoint.pt --data runs/demo/world
 

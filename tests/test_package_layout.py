@@ -112,11 +112,14 @@ def test_upper_layers_are_imported_only_from_above(layer, allowed):
 
 
 def test_tests_and_benchmarks_import_no_private_name():
+    """Tests use the package as users do. The one exception is the compiled C++ layer, `mojito._core`, which the
+    kernel and binding tests check directly (against shapely, scipy and hostile arguments)."""
     offenders = []
     for path in sorted([*ROOT.joinpath("tests").rglob("*.py"), *ROOT.joinpath("benchmarks").glob("*.py")]):
         for node in ast.walk(ast.parse(path.read_text())):
             if isinstance(node, ast.ImportFrom) and (node.module or "").startswith("mojito"):
-                offenders += [f"{path.relative_to(ROOT)}: {a.name}" for a in node.names if a.name.startswith("_")]
-                if any(part.startswith("_") for part in node.module.split(".")):
+                offenders += [f"{path.relative_to(ROOT)}: {a.name}" for a in node.names
+                              if a.name.startswith("_") and f"{node.module}.{a.name}" not in EXTENSIONS]
+                if node.module not in EXTENSIONS and any(part.startswith("_") for part in node.module.split(".")):
                     offenders.append(f"{path.relative_to(ROOT)}: {node.module}")
     assert offenders == []

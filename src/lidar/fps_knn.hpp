@@ -1,4 +1,4 @@
-// Uni3D's point grouping (reference_code.md §1.7): farthest point sampling of group centres over the whole
+// Uni3D's point grouping (docs/pillar_group.md §8): farthest point sampling of group centres over the whole
 // cloud, then each centre's group_size nearest points as offsets from the centre.
 #pragma once
 

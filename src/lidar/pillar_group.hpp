@@ -1,4 +1,4 @@
-// PillarGroup: MOJITO's LiDAR tokeniser (reference_code.md §1; design.md §3).
+// PillarGroup: MOJITO's LiDAR tokeniser (docs/pillar_group.md).
 //
 // One pass over the cloud crops and bins every point into an nx × ny grid of vertical pillars and counts
 // them; the K most populated cells are chosen (count descending, ties by ascending cell index), or all

@@ -1,4 +1,4 @@
-// From sub-metrics to scores (navsim_scoring.md §5.5, §5.8, §6.7, §6.8): EP normalisation against the
+// From sub-metrics to scores (docs/navsim_scoring.md §5.5, §5.8, §6.7, §6.8): EP normalisation against the
 // PDM-Closed reference, the v2 human filter, and the PDMS / EPDMS weighted products.
 #pragma once
 

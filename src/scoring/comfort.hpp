@@ -1,4 +1,4 @@
-// Comfort (v1, navsim_scoring.md §5.6), history comfort (v2 HC, §6.6) and two-frame extended comfort
+// Comfort (v1, docs/navsim_scoring.md §5.6), history comfort (v2 HC, §6.6) and two-frame extended comfort
 // (v2 EC, §6.6), with the Savitzky–Golay filters of pdm_comfort_metrics.py and numpy's rounding.
 #pragma once
 

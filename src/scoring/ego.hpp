@@ -1,4 +1,4 @@
-// The ego's footprint (navsim_scoring.md §4, G1) and the angular relations of nuPlan's collision typing.
+// The ego's footprint (docs/navsim_scoring.md §4, G1) and the angular relations of nuPlan's collision typing.
 #pragma once
 
 #include <array>

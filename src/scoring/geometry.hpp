@@ -1,5 +1,5 @@
 // Planar geometry primitives with shapely / GEOS semantics, as the NAVSIM scorer uses them
-// (navsim_scoring.md §4). The banded point-in-polygon index is in indexed_polygon.hpp, the centerline in
+// (docs/navsim_scoring.md §4). The banded point-in-polygon index is in indexed_polygon.hpp, the centerline in
 // polyline.hpp.
 //
 // - Polygons may be non-convex and have holes. `intersects` counts touching boundaries (closed sets);

@@ -1,4 +1,4 @@
-// A point-in-polygon index with shapely / GEOS semantics (navsim_scoring.md §4): a polygon's edges
+// A point-in-polygon index with shapely / GEOS semantics (docs/navsim_scoring.md §4): a polygon's edges
 // bucketed into horizontal bands. Boundary points are not inside (contains_strict is shapely's
 // `contains`), holes are exterior and their rings boundary, exactly as PolygonView::locate.
 #pragma once

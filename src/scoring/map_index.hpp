@@ -1,4 +1,4 @@
-// The map side of the ego-area flags (navsim_scoring.md §5.1): which drivable-map polygons strictly contain
+// The map side of the ego-area flags (docs/navsim_scoring.md §5.1): which drivable-map polygons strictly contain
 // each ego corner and centre (shapely `contains`: a point on a boundary is outside), and from that, per
 // state, whether the ego spans several lanes, leaves the drivable area, drives off route, or has its centre
 // in an intersection.

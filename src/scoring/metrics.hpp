@@ -1,4 +1,4 @@
-// The sub-metrics of one simulated proposal, one function per metric, rule for rule as navsim_scoring.md
+// The sub-metrics of one simulated proposal, one function per metric, rule for rule as docs/navsim_scoring.md
 // describes the official PDMScorer (section numbers below). Each reads one EgoTrajectory (41 states at
 // 10 Hz, t0 first) and what it needs of the scene; none keeps state, so any number of threads may call them.
 #pragma once

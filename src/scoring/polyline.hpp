@@ -1,4 +1,4 @@
-// The route centerline as a polyline, with shapely / GEOS semantics (navsim_scoring.md §4, G8-G9):
+// The route centerline as a polyline, with shapely / GEOS semantics (docs/navsim_scoring.md §4, G8-G9):
 // `project` is LineString.project (GEOS LengthIndexOfPoint: the FIRST segment at the least distance wins a
 // tie), `distance` is LineString.distance (GEOS Distance::pointToSegment), zero-length segments (duplicated
 // vertices at lane joins) included.

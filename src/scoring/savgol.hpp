@@ -1,4 +1,4 @@
-// Savitzky–Golay filtering with SciPy's `savgol_filter(mode="interp")` semantics (navsim_scoring.md §5.6):
+// Savitzky–Golay filtering with SciPy's `savgol_filter(mode="interp")` semantics (docs/navsim_scoring.md §5.6):
 // interior samples use the least-squares polynomial of the window (even windows: samples i−w/2+1 … i+w/2,
 // evaluated half a sample ahead, as SciPy's convolution places them); the first and last w/2 outputs use
 // the polynomial fitted to the first / last w samples, evaluated at each sample ("interp" edges).

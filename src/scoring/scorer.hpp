@@ -1,5 +1,5 @@
 // The NAVSIM PDM scorer: PDMS (NAVSIM v1.1) and EPDMS (NAVSIM v2.2 + human-filter fix), rule for rule as
-// `navsim_scoring.md` describes the official code, quirks included.
+// docs/navsim_scoring.md describes the official code, quirks included.
 //
 // Rooms: scene.hpp (the data), validation.hpp (its checks and bounds), simulation.hpp (LQR + bicycle),
 // map_index.hpp (ego-area flags), metrics.hpp (one function per sub-metric), comfort.hpp (comfort, HC, EC),

@@ -1,5 +1,5 @@
 // Trajectory conversion, 10 Hz interpolation and the PDM simulator (LQR tracker + kinematic bicycle),
-// as NAVSIM's `pdm_score` / `PDMSimulator` (navsim_scoring.md §2–3). Inputs are assumed checked
+// as NAVSIM's `pdm_score` / `PDMSimulator` (docs/navsim_scoring.md §2–3). Inputs are assumed checked
 // (validation.hpp: finite, bounded, strictly increasing knot times); the scorer checks them first.
 #pragma once
 

@@ -44,7 +44,7 @@ constexpr int kMaxIndexCells = 1024;
 
 /// The whole scene, for scoring with `version`: sizes and offsets consistent, times strictly increasing
 /// and bounded, every value finite and within the limits above. v1 needs 50+ observation steps (its TTC
-/// looks 0.9 s past the 4 s horizon, navsim_scoring.md §5.4).
+/// looks 0.9 s past the 4 s horizon, docs/navsim_scoring.md §5.4).
 void validate_scene(const Scene& scene, Version version);
 
 /// One trajectory: 1 .. kMaxPoses poses, |x|, |y| <= kMaxAbsCoordinate, |heading| <= kMaxAbsHeading.

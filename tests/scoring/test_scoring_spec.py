@@ -1,4 +1,4 @@
-"""The hand-checkable vectors of navsim_scoring.md §13 (S1–S4, T1–T14, C1–C11, EC), on scenes built directly
+"""The hand-checkable vectors of docs/navsim_scoring.md §13 (S1–S4, T1–T14, C1–C11, EC), on scenes built directly
 as ScoringScene: a flat straight road along +x, on-route lane/roadblock y ∈ [−1.85, 1.85] and an oncoming
 lane/roadblock y ∈ [1.85, 5.55], centerline y = 0."""
 

@@ -22,12 +22,9 @@ from torch.utils.data import default_collate
 from mojito.agents.base import Planner
 from mojito.data.split import Split
 from mojito.eval.scenes import EvalScene, eval_scenes
-from mojito.report.tables import COLUMNS
+from mojito.scoring.metrics import Frame, one_stage_pairs, paper_columns
 
 log = logging.getLogger("mojito.eval")
-
-PREVIOUS_FRAME_US = 500_000  # EC pairs a scene with the one 0.5 s earlier (docs/navsim_scoring.md)
-
 
 @dataclass
 class EvalResult:
@@ -36,6 +33,7 @@ class EvalResult:
     agent: str
     rows: list[dict[str, Any]] = field(default_factory=list)
     trajectories: dict[str, np.ndarray] = field(default_factory=dict)  # token -> (8, 3)
+    notes: dict[str, str] = field(default_factory=dict)  # token -> why its extended comfort is missing
 
     def mean(self, key: str) -> float:
         """NaN-skipping mean of a column over scenes (NAVSIM's dataset aggregate)."""
@@ -52,7 +50,7 @@ class EvalResult:
         return value if not math.isnan(value) else self.mean("v2_score")
 
     def summary(self) -> dict[str, float]:
-        out = {f"{v}_{k}": self.mean(f"{v}_{k}") for v in ("v1", "v2") for _, k in COLUMNS[v]}
+        out = {f"{v}_{k}": self.mean(f"{v}_{k}") for v in ("v1", "v2") for _, k in paper_columns(v)}
         out["scenes"] = len(self.rows)
         return out
 
@@ -87,11 +85,13 @@ def score_plans(scenes: Sequence[EvalScene], plans: dict[str, np.ndarray], agent
     """Score every plan with each NAVSIM version; v2 adds EC/EPDMS where the previous frame is available."""
     from mojito.scoring import pdm_score
 
-    previous = _previous_frames(scenes)
+    previous, reasons = _previous_frames(scenes)
     result = EvalResult(agent=agent)
     for s in _progress(scenes, f"score {agent}"):
         traj = plans[s.token]
         row: dict[str, Any] = {"token": s.token, "log_name": s.scene.log_name}
+        if s.token in reasons:
+            result.notes[s.token] = reasons[s.token]
         for version in versions:
             kwargs: dict[str, Any] = {"version": version}
             prev = previous.get(s.token)
@@ -104,21 +104,18 @@ def score_plans(scenes: Sequence[EvalScene], plans: dict[str, np.ndarray], agent
     return result
 
 
-def _previous_frames(scenes: Sequence[EvalScene]) -> dict[str, EvalScene]:
-    """token -> the scene of the same log 0.5 s earlier, where the split has it (NAVSIM's one-stage pairing:
-    same log, |Δt| within 0.55 s of the frame gap, real timestamps jitter by a few ms)."""
-    by_log: dict[str, list[EvalScene]] = {}
-    for s in scenes:
-        if s.scene.log_name:
-            by_log.setdefault(s.scene.log_name, []).append(s)
-    out: dict[str, EvalScene] = {}
-    for group in by_log.values():
-        group.sort(key=lambda s: int(s.scene.timepoint_us))
-        for prev, now in zip(group, group[1:]):
-            gap = int(now.scene.timepoint_us) - int(prev.scene.timepoint_us)
-            if abs(gap - PREVIOUS_FRAME_US) <= PREVIOUS_FRAME_US * 0.1:
-                out[now.token] = prev
-    return out
+def _previous_frames(scenes: Sequence[EvalScene]) -> tuple[dict[str, EvalScene], dict[str, str]]:
+    """(token -> the scene NAVSIM's one-stage protocol pairs it with for extended comfort, token -> why a pair
+    cannot be compared): `mojito.scoring.metrics.one_stage_pairs`, the rule `mojito score` uses too."""
+    frames = [Frame(s.scene.log_name, int(s.scene.timepoint_us), s.scene.scene_type == 0) for s in scenes]
+    previous, reasons = {}, {}
+    for pair in one_stage_pairs(frames):
+        now = scenes[pair.now].token
+        if pair.reason:
+            reasons[now] = pair.reason
+        else:
+            previous[now] = scenes[pair.previous]
+    return previous, reasons
 
 
 def evaluate(planner: Planner, scenes: Sequence[EvalScene], agent: str, **plan_kwargs: Any) -> EvalResult:

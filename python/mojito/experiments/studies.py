@@ -36,7 +36,8 @@ from mojito.data.dataset import collate
 from mojito.data.split import Split
 from mojito.eval.evaluate import evaluate, write_csv
 from mojito.eval.scenes import eval_scenes
-from mojito.report.tables import COLUMNS, bold_best, pct, render
+from mojito.report.tables import bold_best, pct, render
+from mojito.scoring.metrics import paper_columns
 from mojito.synth.splits import WorldSpec, synthesize_world
 from mojito.synth.world import WorldConfig
 from mojito.training import TrainConfig, setup_distributed, train
@@ -262,7 +263,7 @@ def format_table(study: str, results: list[dict[str, Any]], version: str = "v1",
     """The paper's table (Table 5 for the ablation, Table 6 for scaling) of the rows run, percent, one decimal;
     the best value of each metric column in bold (markdown)."""
     variants = {v.id: v for v in (ABLATION if study == "ablation" else SCALING)}
-    metrics = [(title, f"{version}_{key}") for title, key in COLUMNS[version]]
+    metrics = [(title, f"{version}_{key}") for title, key in paper_columns(version)]
     header = [*HEADERS[study], *(name for name, _ in metrics)]
     rows = []
     for r in sorted(results, key=lambda r: r["id"]):

@@ -1,6 +1,6 @@
 """LiDAR tokenisers: PillarGroup (MOJITO's) and FPS+KNN grouping (Uni3D's), in C++ through mojito._core.
 
-Contract: docs/pillar_group.md §1–§7; exact reference semantics: reference_code.md §1.
+Contract: docs/pillar_group.md §1–§7; the authors' semantics and our differences: §9.
 """
 
 from __future__ import annotations

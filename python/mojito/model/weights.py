@@ -3,7 +3,7 @@
 Every tensor of the file is either loaded (listed with its destination) or skipped with the reason; a
 missing tensor the model needs, an unknown key or a shape mismatch is an error -- except Uni3D's 6-channel
 first PointNet conv, of which the xyz input channels are loaded into our 3-channel conv (the documented
-mismatch, docs/model.md §11.3, §11.4). Key names and shapes: ../shared/specs/model.md §1.4 and §2.3.
+mismatch, docs/model.md §11.3, §11.4). Key names and shapes: docs/model.md §11.1, §11.2.
 Nothing is downloaded: pass the path of a file you have.
 """
 

@@ -1,7 +1,7 @@
 """The paper-style result tables (percent, one decimal), in markdown for reports and aligned text for terminals.
 
-`COLUMNS[version]` are the (title, metric) columns of the paper's tables: NAVSIM v1.1 (Table 1: NC DAC TTC
-Comf. EP PDMS) and v2 (NC DAC DDC TLC EP TTC LK HC EC EPDMS); metric names are the scorer's result keys.
+Their columns are `mojito.scoring.metrics.paper_columns`: NAVSIM v1.1 (Table 1: NC DAC TTC Comf. EP PDMS) and v2
+(NC DAC DDC TLC EP TTC LK HC EC EPDMS), named by the scorer's result keys.
 """
 
 from __future__ import annotations
@@ -10,16 +10,7 @@ import math
 from collections.abc import Sequence
 from typing import Any
 
-COLUMNS: dict[str, list[tuple[str, str]]] = {
-    "v1": [("NC", "no_at_fault_collisions"), ("DAC", "drivable_area_compliance"),
-           ("TTC", "time_to_collision_within_bound"), ("Comf.", "comfort"), ("EP", "ego_progress"),
-           ("PDMS", "score")],
-    "v2": [("NC", "no_at_fault_collisions"), ("DAC", "drivable_area_compliance"),
-           ("DDC", "driving_direction_compliance"), ("TLC", "traffic_light_compliance"),
-           ("EP", "ego_progress"), ("TTC", "time_to_collision_within_bound"), ("LK", "lane_keeping"),
-           ("HC", "history_comfort"), ("EC", "two_frame_extended_comfort"), ("EPDMS", "epdms")],
-}
-
+from mojito.scoring.metrics import paper_columns
 
 def pct(x: float | None) -> str:
     """A rate in [0, 1] as a percentage with one decimal; a dash when it is missing."""
@@ -48,9 +39,8 @@ def bold_best(rows: list[list[str]], first: int) -> None:
 def agent_table(results: Sequence[Any], version: str = "v1", markdown: bool = True) -> str:
     """The paper-style table of several `mojito.eval.EvalResult`s for one NAVSIM version. Without any EC
     (no scene with its previous frame) the v2 table ends in the EPDMS form without EC."""
-    columns = COLUMNS[version]
-    if version == "v2" and all(math.isnan(r.mean("v2_epdms")) for r in results):
-        columns = [c for c in columns if c[0] not in ("EC", "EPDMS")] + [("EPDMS (no EC)", "score")]
+    with_ec = version == "v1" or not all(math.isnan(r.mean("v2_epdms")) for r in results)
+    columns = paper_columns(version, with_ec=with_ec)
     header = ["Agent", *(c for c, _ in columns)]
     rows = [[r.agent, *(pct(r.mean(f"{version}_{k}")) for _, k in columns)] for r in results]
     return render(header, rows, markdown)

@@ -16,7 +16,8 @@ from pathlib import Path
 
 import numpy as np
 
-from mojito.scoring.api import V1_COLUMNS, V2_COLUMNS, pdm_score
+from mojito.scoring.api import extended_comfort, pdm_score
+from mojito.scoring.metrics import EC_KEY, V1_COLUMNS, V2_COLUMNS, Frame, one_stage_pairs, weighted_score
 from mojito.scoring.metric_cache import iter_metric_cache_folder, load_metric_cache
 from mojito.scoring.scene import ScoringScene, load_scene
 
@@ -115,29 +116,19 @@ def score_folder(scenes_root: Path, trajectories: dict[str, np.ndarray], *, vers
 
 
 def _one_stage_extended_comfort(rows: list[Row]) -> None:
-    """NAVSIM's run_pdm_score_one_stage: pair each v2 original frame with the frame of the same log
-    0 < Δt <= 0.55 s earlier; EC is written to the later frame; the score becomes the /16 form."""
-    from mojito import _core
-
-    by_log: dict[str, list[Row]] = {}
-    for r in rows:
-        if r.valid and r.version == "v2":
-            r.metrics["two_frame_extended_comfort"] = math.nan
-            if r.original:
-                by_log.setdefault(r.log_name, []).append(r)
-    for group in by_log.values():
-        group.sort(key=lambda r: r.timepoint_us)
-        for prev, now in zip(group, group[1:]):
-            dt = (now.timepoint_us - prev.timepoint_us) * 1e-6
-            if not (0.0 < dt <= 0.55):
-                continue
-            ec = _core.extended_comfort(now.states, prev.states, dt)
-            m = now.metrics
-            m["two_frame_extended_comfort"] = ec
-            m["score"] = m["multiplicative_metrics_prod"] * (
-                5 * m["ego_progress"] + 5 * m["time_to_collision_within_bound"] + 2 * m["lane_keeping"]
-                + 2 * m["history_comfort"] + 2 * ec
-            ) / 16.0  # fmt: skip
+    """NAVSIM's one-stage protocol (`mojito.scoring.metrics.one_stage_pairs`, the rule `mojito eval` uses too):
+    each scored v2 ORIGINAL frame paired with the one before it in its log; EC goes to the later frame, whose
+    score becomes the /16 form. A pair NAVSIM could not compare keeps EC NaN and says why in `reason`."""
+    scored = [r for r in rows if r.valid and r.version == "v2"]
+    for r in scored:
+        r.metrics[EC_KEY] = math.nan
+    for pair in one_stage_pairs([Frame(r.log_name, r.timepoint_us, r.original) for r in scored]):
+        now, prev = scored[pair.now], scored[pair.previous]
+        if pair.reason:
+            now.reason = pair.reason
+            continue
+        now.metrics[EC_KEY] = extended_comfort(now.states, prev.states, pair.dt_s)
+        now.metrics["score"] = weighted_score(now.metrics, "v2")
 
 
 def write_csv(rows: list[Row], path: Path) -> list[str]:
