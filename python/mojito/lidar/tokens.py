@@ -5,6 +5,8 @@ Contract: docs/pillar_group.md §1–§7; the authors' semantics and our differe
 
 from __future__ import annotations
 
+import inspect
+
 from dataclasses import dataclass, fields
 from typing import Any, Sequence
 
@@ -97,22 +99,20 @@ def pillar_group_batch(
     *,
     seeds: Sequence[int] | int | None = None,
     num_threads: int | None = None,
-    x_range: tuple[float, float] = (0.0, 32.0),
-    y_range: tuple[float, float] = (-16.0, 16.0),
-    z_range: tuple[float, float] = (-3.0, 100.0),
-    grid: tuple[int, int] = (32, 32),
-    num_pillars: int = 512,
-    points_per_pillar: int = 64,
-    features: Sequence[str] = ("dx", "dy", "z"),
-    pad: str = "empty_cells",
+    **options: Any,
 ) -> PillarTokens:
     """`pillar_group` of every cloud, in parallel in C++ (GIL released), stacked along a batch dimension.
 
-    seeds: one int per cloud (cloud i gets exactly pillar_group(clouds[i], seed=seeds[i])), or one int from
-    which per-cloud seeds are derived, or None for fresh randomness. num_threads: None = all cores. The
-    result for given seeds does not depend on num_threads. Torch output if the first cloud is a tensor.
-    The options are checked even for an empty batch, and B * K * N * F is capped like K * N * F.
+    options: `pillar_group`'s (x_range, y_range, z_range, grid, num_pillars, points_per_pillar, features, pad),
+    with its defaults. seeds: one int per cloud (cloud i gets exactly pillar_group(clouds[i], seed=seeds[i])),
+    or one int from which per-cloud seeds are derived, or None for fresh randomness. num_threads: None = all
+    cores. The result for given seeds does not depend on num_threads. Torch output if the first cloud is a
+    tensor. The options are checked even for an empty batch, and B * K * N * F is capped like K * N * F.
     """
+    unknown = set(options) - set(_PILLAR_OPTIONS)
+    if unknown:
+        raise TypeError(f"pillar_group_batch got unknown options {sorted(unknown)}; it takes {list(_PILLAR_OPTIONS)}")
+    opts = {**_PILLAR_OPTIONS, **options}
     if isinstance(clouds, np.ndarray):
         if clouds.ndim != 3:
             raise TypeError(f"clouds must be a list of (M, C) arrays or one (B, M, C) array, got {clouds.shape}")
@@ -133,8 +133,7 @@ def pillar_group_batch(
     threads = 0 if num_threads is None else as_count(num_threads, "num_threads")
     from .. import _core
 
-    out = _core.pillar_group_batch(arrays, *_pillar_args(x_range, y_range, z_range, grid, num_pillars,
-                                                         points_per_pillar, features, pad), seed_list, threads)
+    out = _core.pillar_group_batch(arrays, *_pillar_args(**opts), seed_list, threads)
     return _tokens(out, bool(n) and is_torch(clouds[0]))
 
 
@@ -156,3 +155,8 @@ def fps_knn_group(
     out = _core.fps_knn_group(cloud, as_count(num_groups, "num_groups"), as_count(group_size, "group_size"),
                               None if seed is None else as_seed(seed))
     return _tokens(out, is_torch(points))
+
+
+# pillar_group's options and their defaults, which pillar_group_batch shares
+_PILLAR_OPTIONS = {name: p.default for name, p in inspect.signature(pillar_group).parameters.items()
+                   if p.kind is inspect.Parameter.KEYWORD_ONLY and name != "seed"}
