@@ -89,14 +89,17 @@ def test_reproducers_in_the_pcd_corpus_are_refused():
             mojito.read_pcd(path)
 
 
-@pytest.mark.parametrize("name", ["pcd", "pillar_group", "fps_knn_group"])
+@pytest.mark.parametrize("name", ["pcd", "pillar_group", "fps_knn_group", "openscene_log", "submission", "scene_file"])
 def test_the_corpus_replays_clean(tmp_path, name):
     report = replay(name, jobs=2, out_dir=tmp_path)
-    assert report.inputs >= 20 and not report.findings, report.summary()
+    assert report.inputs >= len(load_targets()[name].seeds()) and not report.findings, report.summary()
 
 
-@pytest.mark.parametrize("name, n", [("pcd", 400), ("pillar_group", 300), ("fps_knn_group", 150)])
-def test_a_short_run_finds_nothing(tmp_path, name, n):
+# (target, inputs, how many must get past the checks: pickles and zips are mostly refused whole once mutated)
+@pytest.mark.parametrize("name, n, accepted", [("pcd", 400, 40), ("pillar_group", 300, 30), ("fps_knn_group", 150, 15),
+                                               ("openscene_log", 200, 3), ("submission", 200, 2),
+                                               ("scene_file", 100, 1)])
+def test_a_short_run_finds_nothing(tmp_path, name, n, accepted):
     report = fuzz(name, n, seed=2026, jobs=2, batch=100, out_dir=tmp_path)
     assert report.inputs >= n and not report.findings, [f.detail for f in report.findings]
-    assert report.returned > n // 10  # the inputs reach the code under test, not only its argument checks
+    assert report.returned >= accepted  # the inputs reach the code under test, not only its argument checks

@@ -263,3 +263,11 @@ def test_load_scene_rejects_headers_of_the_wrong_kind(tmp_path: Path, header, ma
     np.savez(f, **{"header.json": np.frombuffer(b"\xff{not json", np.uint8)})
     with pytest.raises(ValueError, match="not JSON"):
         load_scene(f)
+
+
+def test_an_array_header_numpy_cannot_parse_is_a_value_error(tmp_path: Path) -> None:
+    """Found fuzzing scene files: a damaged .npy header inside the zip makes numpy raise tokenize.TokenError
+    (the fuzz corpus's reproducer: an unclosed bracket in the first array's header)."""
+    f = Path(__file__).resolve().parents[2] / "fuzz" / "corpus" / "scene_file" / "regress_npy_header_token_error.npz"
+    with pytest.raises(ValueError, match="not a readable scene file"):
+        load_scene(f)

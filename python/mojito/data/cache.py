@@ -18,8 +18,6 @@ from __future__ import annotations
 import hashlib
 import json
 import os
-import zipfile
-import zlib
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import asdict
 from pathlib import Path
@@ -30,6 +28,7 @@ from tqdm import tqdm
 
 from mojito.data.features import FeatureConfig, build_features
 from mojito.data.openscene import Scene
+from mojito.npz import NPZ_ERRORS
 
 
 class StaleEntry(ValueError):
@@ -93,8 +92,7 @@ class FeatureCache:
                 arrays = {k: npz[k] for k in npz.files}
         except FileNotFoundError as err:
             raise StaleEntry(f"{path}: not cached") from err
-        except (zipfile.BadZipFile, zlib.error, ValueError, OSError, EOFError, KeyError, RuntimeError,
-                NotImplementedError) as err:  # a damaged zip directory can claim encryption or another codec
+        except NPZ_ERRORS as err:
             raise StaleEntry(f"{path}: unreadable cache entry ({type(err).__name__}: {err})") from err
         try:
             meta = json.loads(arrays.pop("meta").tobytes().decode())

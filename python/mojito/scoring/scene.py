@@ -21,13 +21,13 @@ from __future__ import annotations
 
 import io
 import json
-import zipfile
-import zlib
 from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Sequence
 
 import numpy as np
+
+from mojito.npz import NPZ_ERRORS
 
 STATE_FIELDS = (
     "x", "y", "heading", "vx", "vy", "ax", "ay",
@@ -326,8 +326,7 @@ def load_scene(path: str | Path | io.IOBase) -> ScoringScene:
     try:
         with np.load(path, allow_pickle=False) as npz:
             data = {k: npz[k] for k in npz.files}
-    except (zipfile.BadZipFile, zlib.error, ValueError, EOFError, OSError, KeyError, RuntimeError,
-            NotImplementedError) as err:
+    except NPZ_ERRORS as err:
         raise ValueError(f"{path}: not a readable scene file ({type(err).__name__}: {err})") from err
     if "header.json" not in data:
         raise ValueError(f"{path}: not a mojito scene file (no header)")

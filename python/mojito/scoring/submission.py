@@ -16,13 +16,13 @@ import math
 import pickle
 import sys
 import types
-import zipfile
-import zlib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Iterator
 
 import numpy as np
+
+from mojito.npz import NPZ_ERRORS
 
 from mojito.safe_pickle import read_pickle_file
 
@@ -99,7 +99,7 @@ def read_submission(path: str | Path) -> Submission:
         try:
             with np.load(path, allow_pickle=False) as z:
                 return Submission(first_stage={k: _poses_of(z[k], k) for k in z.files})
-        except (zipfile.BadZipFile, zlib.error, EOFError, OSError, KeyError, RuntimeError, NotImplementedError) as err:
+        except NPZ_ERRORS as err:
             raise ValueError(f"{path}: not a readable trajectory .npz ({type(err).__name__}: {err})") from err
     try:
         data = read_pickle_file(path, allowed=_SUBMISSION_CLASSES, what="NAVSIM submission",
