@@ -1,4 +1,5 @@
-// Bindings of the NAVSIM scorer (src/scoring): numpy <-> C++ conversion and GIL release, nothing else.
+// Bindings of the NAVSIM scorer (src/scoring): numpy <-> C++ conversion and GIL release, nothing else (about
+// 500 lines: one converter per field of the Scene and of the result dicts).
 // Every check of the values and every algorithm is in src/ (validation.hpp and the rooms it names); here
 // only dtypes and shapes are checked, because only here do they exist.
 //

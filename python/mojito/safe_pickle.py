@@ -14,6 +14,9 @@ Bounds, checked before what they guard is allocated: the input (and decompressed
 arrays one load builds, the nesting depth, the memo indices (CPython's C unpickler, before gh-115952,
 zero-fills a memo table sized by the largest PUT index: 7 bytes can ask for gigabytes). Every failure is a
 ValueError: `UnsafePickleError` for what these checks refuse, a chained ValueError for the rest.
+
+About 500 lines in one file: the builders, the opcode scan, the loader and the post-pass check one another's
+assumptions, and a reader of a security boundary should see all of it at once.
 """
 
 from __future__ import annotations

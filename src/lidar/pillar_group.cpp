@@ -1,3 +1,5 @@
+// PillarGroup's single-cloud and batched kernels with their option checks (about 490 lines: the two kernels
+// share the binning, selection and sampling steps defined here, which read best next to each other).
 #include "lidar/pillar_group.hpp"
 
 #include <algorithm>

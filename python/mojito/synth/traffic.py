@@ -10,6 +10,8 @@ differ, a blocked lane ahead, vehicles that halt, lights that turn at varied dis
 the same traffic.
 
 Frames: global map frame; the ego's reference point is its rear axle (NAVSIM), other agents' are box centres.
+About 420 lines: the placement is one sequence of random draws whose order fixes every world, so it stays in
+one file.
 """
 
 from __future__ import annotations
