@@ -5,7 +5,9 @@
 // Arrays: real-number arrays (float, int, uint) are accepted and converted to the C++ type; bool, complex,
 // string and object arrays raise TypeError rather than being cast. A `Scene` copies each array once into
 // its own storage (memcpy of the dense buffer); a PreparedScene shares that Scene, never copies it.
-// Trajectories are read in place (a row-major Eigen map over the numpy buffer) while scoring.
+// Trajectories are read in place (a row-major Eigen map over the numpy buffer) while scoring, with the GIL
+// released: as with any such consumer, other Python threads must not write to that array meanwhile (a
+// value that turns non-finite is still caught, by the check of the simulated states).
 //
 // About 500 lines, over the usual 400: the scorer's whole Python face (Scene conversion, result dicts, and
 // the kernels exposed for the differential tests) is this one file; none of it is an algorithm.
