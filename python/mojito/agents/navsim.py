@@ -27,7 +27,7 @@ except ImportError as err:  # pragma: no cover - depends on the environment
 from mojito.agents.registry import (build_config, build_model, config_from_dict, config_to_dict, load_weights_only,
                                     read_checkpoint)
 from mojito.data.features import features_from_sensors
-from mojito.data.split import feature_config
+from mojito.data.split import feature_config, fps_knn_groups
 from mojito.model.batch import batch_spec
 from mojito.training.config import TrainConfig, lr_at
 
@@ -48,8 +48,7 @@ class MojitoFeatureBuilder(AbstractFeatureBuilder):
     def __init__(self, model_config: Any):
         self._model_config = model_config
         self._cfg = feature_config(model_config)
-        fps = model_config.use_lidar and model_config.lidar_tokenizer == "fps_knn"
-        self._regroup = (model_config.num_pillars, model_config.points_per_pillar) if fps else None
+        self._regroup = fps_knn_groups(model_config)
 
     def get_unique_name(self) -> str:
         """Inherited, see superclass."""

@@ -36,9 +36,16 @@ def feature_config(model_config: Any = None) -> FeatureConfig:
         return FeatureConfig.preset("tiny")
     cfg = dataclasses.replace(FeatureConfig(), image_size=tuple(model_config.image_size), lidar=model_config.use_lidar,
                               num_pillars=model_config.num_pillars, points_per_pillar=model_config.points_per_pillar)
-    if model_config.use_lidar and model_config.lidar_tokenizer == "fps_knn":
+    if fps_knn_groups(model_config) is not None:
         cfg = dataclasses.replace(cfg, keep_points=True)
     return cfg
+
+
+def fps_knn_groups(model_config: Any = None) -> tuple[int, int] | None:
+    """(groups, group size) when the model reads Uni3D's FPS + KNN groups of the cloud, else None (pillars)."""
+    if getattr(model_config, "use_lidar", False) and model_config.lidar_tokenizer == "fps_knn":
+        return model_config.num_pillars, model_config.points_per_pillar
+    return None
 
 
 class Split:
@@ -87,11 +94,7 @@ class Split:
             log.warning("%d of %d scenes of %s skipped (their sensor files are missing or unreadable): %s",
                         counts["skipped"], len(tokens), self.split, cache.skipped_path())
             tokens = [t for t in tokens if cache.path(t).exists()]
-        regroup = None
-        if model_config is not None and getattr(model_config, "lidar_tokenizer", "pillar") == "fps_knn" \
-                and model_config.use_lidar:
-            regroup = (model_config.num_pillars, model_config.points_per_pillar)
-        return FeatureDataset(cache, tokens, regroup=regroup)
+        return FeatureDataset(cache, tokens, regroup=fps_knn_groups(model_config))
 
     # --- scoring scenes ---------------------------------------------------------------------------------------
 

@@ -24,16 +24,7 @@ from typing import Any, Sequence
 import numpy as np
 
 from mojito import _core
-from mojito.scoring.metrics import (  # noqa: F401 - the column tuples stay importable from here
-    EC_COLUMNS,
-    EC_KEY,
-    V1_COLUMNS,
-    V2_COLUMNS,
-    frame_gap_reason,
-    frame_gap_s,
-    result_columns,
-    weighted_score,
-)
+from mojito.scoring.metrics import EC_KEY, frame_gap_reason, frame_gap_s, result_columns, weighted_score
 from mojito.scoring.scene import ScoringScene
 
 # Few proposals: no map index (each evaluation walks the map polygons' edges once for all its points; cheap
