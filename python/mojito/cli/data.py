@@ -16,6 +16,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--split", default="synthetic")
     p.add_argument("--frames", type=int, default=24, help="2 Hz frames per log")
+    p.add_argument("--world-version", default="v2", choices=("v2", "v1"),
+                   help="v2: as hard to predict from the ego status as real roads; v1: the earlier world")
     p.add_argument("--width", type=int, default=1920)
     p.add_argument("--height", type=int, default=1080)
     p.add_argument("--workers", type=int, default=0, help="worker processes (0: one per CPU)")
@@ -58,7 +60,7 @@ def run(args: argparse.Namespace) -> int:
             lidar=not args.no_lidar,
             sensor_frames=args.sensor_frames,
             workers=args.workers,
-            world=WorldConfig(num_frames=args.frames),
+            world=WorldConfig.version(args.world_version, num_frames=args.frames),
         )
         summary = synthesize(args.out, cfg)
         print(f"wrote {len(summary['logs'])} logs, {summary['scenes']} scenes to {args.out}")

@@ -39,14 +39,14 @@ from mojito.eval.scenes import eval_scenes
 from mojito.report.tables import bold_best, pct, render
 from mojito.scoring.metrics import paper_columns
 from mojito.synth.splits import WorldSpec, synthesize_world
-from mojito.synth.world import WorldConfig
+from mojito.synth.world import WORLD_VERSIONS, WorldConfig
 from mojito.training import TrainConfig, setup_distributed, train
 
 log = logging.getLogger("mojito.study")
 
 STUDIES = ("ablation", "scaling")
 # longer logs than the world's default (24 frames), so that more scenes reach and pass the junction
-STUDY_WORLD = WorldConfig(num_frames=34)
+STUDY_FRAMES = 34  # 2 Hz frames per synthetic log
 YES, NO = "✓", "✗"
 
 
@@ -97,6 +97,8 @@ class StudyConfig:
     metric_cache: str = option("", "NAVSIM metric-cache folder of the test split")
     train_logs: int = option(12, "synthetic training logs")
     test_logs: int = option(3, "synthetic held-out logs")
+    world_version: str = option("v2", "the synthetic world: v2 (as hard to predict from the ego status as real "
+                                "roads) or v1 (the earlier one)", choices=WORLD_VERSIONS)
     eval_limit: int = option(0, "evaluate only the first N test scenes (0 = all)")
 
     def variants(self) -> tuple[Variant, ...]:
@@ -134,8 +136,9 @@ def _prepare_data(cfg: StudyConfig, root: Path, is_main: bool) -> tuple[Any, Any
         if is_main:
             # 240 x 135 cameras stitch to 128 x 512 (enough for tiny's 64 x 256); 480 x 270 to the paper's 256 x 1024
             size = (240, 135) if row_config(cfg, cfg.variants()[0]).image_size[1] <= 512 else (480, 270)
+            world = WorldConfig.version(cfg.world_version, num_frames=STUDY_FRAMES)
             synthesize_world(data, WorldSpec(train_logs=cfg.train_logs, val_logs=1, test_logs=cfg.test_logs,
-                                             seed=cfg.seed, width=size[0], height=size[1], world=STUDY_WORLD))
+                                             seed=cfg.seed, width=size[0], height=size[1], world=world))
         train_split, test_split = "train", "test"
     _barrier()
     cache = root / "feature_cache"

@@ -55,6 +55,16 @@ class WorldConfig:
                      events=Events(drivers=True, p_blocked=0.5, p_halt=0.35, red_decel=(1.2, 2.4), p_queued=0.25))
         return cls(**{**knobs, **overrides})
 
+    @classmethod
+    def version(cls, name: str, **overrides) -> "WorldConfig":
+        """The world of a version name: "v2" (what every command writes unless told) or "v1" (the earlier one)."""
+        if name not in WORLD_VERSIONS:
+            raise ValueError(f"world version must be one of {WORLD_VERSIONS}, got {name!r}")
+        return cls.v2(**overrides) if name == "v2" else cls(**overrides)
+
+
+WORLD_VERSIONS = ("v2", "v1")
+
 
 @dataclass
 class World:
