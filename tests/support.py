@@ -77,3 +77,19 @@ def small_world(tmp_path_factory) -> Path:
                                          world=WorldConfig(**BUSY_WORLD_KNOBS)), progress=False)
         done.touch()
     return root
+
+
+def junction_log(index: int) -> tuple[Any, list]:
+    """Log `index` of a synthetic world (seed 0, 30 frames; maps and scoring scenes only, nothing rendered, so
+    it takes well under a second) and its junction scenes: the scoring scenes whose expert future enters the
+    intersection. Log 0: a four-way junction, one approach lane with a connector to every exit, the expert
+    turning left; log 8: a three-way junction without a left exit."""
+    from mojito.eval.exits import entered_intersection
+    from mojito.synth.world import WorldConfig, make_world
+    from mojito.synth.writer import SynthConfig, log_frames, scoring_scenes
+
+    cfg = SynthConfig(world=WorldConfig(num_frames=30))
+    world = make_world(0, index, cfg.world)
+    scenes = [s for s in scoring_scenes(world, log_frames(world, cfg), cfg)
+              if entered_intersection(s, s.human_trajectory) is not None]
+    return world, scenes

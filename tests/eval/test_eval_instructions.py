@@ -1,6 +1,8 @@
 """`mojito plan`: commands injected into the status, the same noise per command, and command following of a
 model trained on the synthetic world; the CLI end to end; the demo report's section."""
 
+import re
+
 import numpy as np
 import pytest
 import torch
@@ -122,11 +124,27 @@ def test_demo_report_section(trained, tmp_path):
     world, ckpt = trained
     (tmp_path / "study" / "ablation").mkdir(parents=True)
     (tmp_path / "study" / "ablation" / "table.md").write_text("### Ablation (paper Table 5)\n| ID |\n")
-    text = capabilities_report(tmp_path, world, ckpt, num_samples=3, scenes=2)
+    # the val split: the expert of the test split's one log does not reach its junction within 4 s
+    text = capabilities_report(tmp_path, world, ckpt, split="val", num_samples=3, scenes=2, exit_scenes=4)
     assert text.startswith(REPORT_MARKER) and "### Ablation (paper Table 5)" in text
-    for name in ("instructions.png", "samples.png", "instruction_fan.png", "attention.png"):
+    for name in ("instructions.png", "samples.png", "samples_unknown.png", "instruction_fan.png", "attention.png"):
         assert f"]({name})" in text and (tmp_path / name).stat().st_size > 10_000
-    assert "junction scenes of the `test` split" in text
+    assert "junction scenes of the `val` split" in text
+    # the exits: both figures of the same scenes, the two measures and their bars, the scenes capped
+    assert text.index("](samples.png)") < text.index("](samples_unknown.png)")
+    assert re.search(r"Over 4 junction scenes of the `val` split \(at most 4 are measured", text)
+    assert re.search(r"Command withheld: the samples reach at least two distinct legal exits in \*\*\d+ %\*\* of "
+                     r"the scenes \(the bar: ≥ 2 distinct legal exits in ≥ 50 % of the scenes\)", text)
+    assert re.search(r"Recorded command: \*\*\d+ %\*\* of the 12 samples under a left, straight or right command "
+                     r"take that exit legally \(the bar: ≥ 90 %; the expert's own future does in \d+ %", text)
+
+
+def test_the_report_says_when_no_scene_reaches_a_junction(tmp_path):
+    from mojito.report.qualitative import exits_section
+
+    lines = exits_section(None, None, [], tmp_path, None, "test", 8, 0, 48)
+    assert "no scene" in lines[0].lower() and "`test` split" in lines[0] and "not measured" in lines[0]
+    assert not list(tmp_path.iterdir())  # no figure drawn
 
 
 def test_viz_report_adds_the_section_once(trained, tmp_path):

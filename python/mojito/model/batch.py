@@ -1,5 +1,6 @@
 """The model's batch contract: what a batch holds under a config (`batch_spec`), its checks (`validate_batch`),
-the left-right mirror augmentation (`mirror_scenes`) and random valid batches for tests and benchmarks."""
+the training augmentations on a batch (`withhold_commands`, `mirror_scenes`) and random valid batches for
+tests and benchmarks."""
 
 from __future__ import annotations
 
@@ -61,6 +62,20 @@ def validate_batch(config: MojitoConfig, batch: dict[str, Tensor], need_target: 
         if not torch.isfinite(batch[key]).all():
             raise ValueError(f"batch[{key!r}] contains NaN or inf")
     return batch
+
+
+# NAVSIM's "unknown" driving command: the status's one-hot over (left, straight, right, unknown).
+UNKNOWN_COMMAND = (0.0, 0.0, 0.0, 1.0)
+
+
+def withhold_commands(batch: dict[str, Tensor], which: Tensor) -> dict[str, Tensor]:
+    """The batch with the command (status columns 0-3) of the scenes where `which` (B,) is True replaced by the
+    one-hot "unknown"; other keys are passed through. `mirror_scenes` keeps an unknown command unknown, so the
+    two compose in either order."""
+    status = batch["status"]
+    unknown = torch.tensor(UNKNOWN_COMMAND, dtype=status.dtype, device=status.device)
+    withheld = torch.cat([unknown.expand(status.shape[0], 4), status[:, 4:]], dim=1)
+    return dict(batch, status=torch.where(which.view(-1, 1), withheld, status))
 
 
 def mirror_scenes(batch: dict[str, Tensor], which: Tensor) -> dict[str, Tensor]:

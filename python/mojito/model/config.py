@@ -64,6 +64,12 @@ class MojitoConfig:
     # consistent world (driving on the other side), so the planner sees twice the situations. Needs the
     # reference point features (dx, dy, z). 0 (the authors' recipe) turns it off.
     mirror_augment: float = 0.0
+    # Command dropout: in training, this fraction of scenes has its driving command replaced by NAVSIM's
+    # one-hot "unknown" (0, 0, 0, 1) before encoding, so the planner also learns to drive without being told
+    # the way: at a junction its samples may then spread over the exits the scene offers, where a recorded
+    # command picks one (mirroring swaps left and right only, so a withheld command stays unknown). 0 (the
+    # authors' recipe) turns it off.
+    command_dropout: float = 0.0
     # Auxiliary BEV semantics (TransFuser's BEV head; not in the paper): with bev_weight > 0 a query decoder
     # reads the last layer's sensor tokens and predicts the batch's `bev` raster (mojito.data.bev: drivable
     # area, route, vehicles, vulnerable road users, static objects, red lights), and its mean BCE times
@@ -108,6 +114,9 @@ class MojitoConfig:
         need(0.0 < self.t_min < 1.0 and 0.0 < self.beta_min < self.beta_max, "diffusion schedule out of range")
         need(self.rope_rescale >= 1.0, "rope_rescale must be >= 1")
         need(0.0 <= self.sensor_dropout < 1.0, f"sensor_dropout must be in [0, 1), got {self.sensor_dropout}")
+        if isinstance(self.command_dropout, bool) or not isinstance(self.command_dropout, (int, float)):
+            raise TypeError(f"MojitoConfig: command_dropout must be a number, got {self.command_dropout!r}")
+        need(0.0 <= self.command_dropout < 1.0, f"command_dropout must be in [0, 1), got {self.command_dropout}")
         need(0.0 <= self.mirror_augment <= 1.0, f"mirror_augment must be in [0, 1], got {self.mirror_augment}")
         need(self.mirror_augment == 0.0 or self.point_features == 3,
              f"mirror_augment needs the (dx, dy, z) point features, got point_features={self.point_features}")
@@ -169,12 +178,14 @@ PRESETS: dict[str, MojitoConfig] = {
     # 64 LiDAR tokens (as many as image tokens) make a CPU training step much cheaper than 128. Sensor
     # dropout 0.5: on a few hundred training scenes the tiny planner otherwise memorises scenes through the
     # sensors and under-brakes where the ego's own deceleration says stop (the measurements behind 0.5 over
-    # 0.25 and none: benchmarks/RESULTS.md).
+    # 0.25 and none: benchmarks/RESULTS.md). Command dropout 0.25: a quarter of the training scenes plan
+    # under the "unknown" command, so that without a command the samples can spread over a junction's exits
+    # while the recorded command still decides the exit in the other three quarters.
     "tiny": MojitoConfig(
         depth=4, width=128, heads=2, joint_heads=4, action_heads=4,
         image_size=(64, 256), num_pillars=64, points_per_pillar=32, point_features=3,
         pointnet_dims=(32, 64, 128), lidar_pos_hidden=32,
         freeze="none", drop_path=0.0, action_attn_dropout=0.0, rope_rescale=1.0, layerscale_init=0.1,
-        sensor_dropout=0.5,
+        sensor_dropout=0.5, command_dropout=0.25,
     ),
 }

@@ -35,7 +35,7 @@ from torch import Tensor, nn
 
 from .config import MojitoConfig
 from .diffusion import VPSDE, dpm_solver_pp
-from .batch import mirror_scenes, validate_batch
+from .batch import mirror_scenes, validate_batch, withhold_commands
 from .layers import (ActionBlock, BevHead, DinoBlock, EvaBlock, FinalLayer, JointAttention, PatchEmbed,
                      PillarEmbed, TimestepEmbedder, rope_cos_sin, rope_periods)
 
@@ -343,7 +343,8 @@ class Mojito(nn.Module):
 
         t ~ U(t_min, 1) per scene, x_t = clamp(alpha x0 + sigma eps, -1, 1) on the normalised target, the
         network predicts x0 (in training mode without the sensors for a `sensor_dropout` fraction of scenes,
-        and with a `mirror_augment` fraction of scenes mirrored left-right: `mirror_scenes`);
+        under the "unknown" command for a `command_dropout` fraction: `withhold_commands`, and with a
+        `mirror_augment` fraction of scenes mirrored left-right: `mirror_scenes`);
         the loss compares the (linearly) de-normalised prediction with the target in metres/radians: L1 (or
         L2) per element, weight `last_waypoint_weight` on the last waypoint, mean, times `loss_scale`.
         With `bev_weight` > 0 and a `bev` raster in the batch, the BEV head's mean BCE over the scenes that
@@ -358,6 +359,8 @@ class Mojito(nn.Module):
         drop = None
         if self.training and self.config.sensor_dropout > 0:
             drop = _rand((B,), generator, dev, target.dtype) < self.config.sensor_dropout
+        if self.training and self.config.command_dropout > 0:
+            batch = withhold_commands(batch, _rand((B,), generator, dev, target.dtype) < self.config.command_dropout)
         if self.training and self.config.mirror_augment > 0:
             batch = mirror_scenes(batch, _rand((B,), generator, dev, target.dtype) < self.config.mirror_augment)
             target = batch["target"]

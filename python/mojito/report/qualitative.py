@@ -2,7 +2,9 @@
 
 - `plot_instructions`: one scene planned under several instructions (paper Fig. "language" (a): left blue,
   straight green, right red).
-- `plot_samples`: S diffusion samples per scene, with their diversity (mean pairwise FDE, mode diversity).
+- `plot_samples`: S diffusion samples per scene, with their diversity (mean pairwise FDE, mode diversity);
+  the report draws junction scenes under the recorded command and again with it withheld ("unknown"), and
+  measures the exits the samples take (`mojito.eval.exits`).
 - `plot_fan`: the continuous-instruction fan, the command interpolated from left to straight (Fig. (b)).
 - `attention_maps` / `plot_attention`: the action-to-image attention of each Modal Joint Attention block,
   averaged over heads and the 8 waypoint queries (and over the solver's network evaluations), drawn over the
@@ -175,16 +177,23 @@ def stitched_camera(split, token: str) -> np.ndarray:
 
 
 def samples_figure(model, split, feats, path: str | Path, *, num_samples: int = 8, steps: int = 2,
-                   seed: int = 0) -> Path:
-    """`plot_samples` of every scene of `feats` (a features dataset of `split`), sampled under its own command."""
+                   seed: int = 0, command: str | None = None) -> Path:
+    """`plot_samples` of every scene of `feats` (a features dataset of `split`), sampled under its own recorded
+    command or, with `command` (a `mojito.instruct` vocabulary name such as "unknown"), under that one; scene i
+    draws its noise from seed + i either way, so two figures of the same scenes differ only in the command."""
     from mojito.data.dataset import collate
+    from mojito.eval.instructions import with_commands
+    from mojito.instruct import command_vector
 
+    vector = None if command is None else command_vector(command)[None]
     items = []
     for i in range(len(feats)):
         item = feats[i]
+        batch = collate([item]) if vector is None else with_commands(item, vector)
         g = torch.Generator().manual_seed(seed + i)
-        samples = model.plan(collate([item]), num_samples=num_samples, steps=steps, generator=g)[0].double().numpy()
-        items.append({"scene": split.scoring_scene(item["token"]), "samples": samples, "title": item["token"][:12]})
+        samples = model.plan(batch, num_samples=num_samples, steps=steps, generator=g)[0].double().numpy()
+        title = f"{item['token'][:12]} · {command or 'recorded command'}"
+        items.append({"scene": split.scoring_scene(item["token"]), "samples": samples, "title": title})
     return plot_samples(items, path)
 
 
@@ -203,17 +212,59 @@ def fan_figure(model, split, item: dict, path: str | Path, *, levels: int = 7, n
 # --- the demo report's section ----------------------------------------------------------------------------
 
 REPORT_MARKER = "## Instruction following, diverse trajectories, attention"
+DEFAULT_EXIT_SCENES = 48  # junction scenes whose exits the report measures (2 x S plans and 2 x S scores each)
+
+
+def _spread(items: list, n: int) -> list:
+    """At most n items, evenly spaced over the list."""
+    return items[:: max(1, len(items) // n)][:n]
+
+
+def exits_section(model, data, entering: list[str], out: Path, shown, split: str, num_samples: int,
+                seed: int, limit: int) -> list[str]:
+    """The report's exits paragraph: the shown scenes again with the command withheld, and the measures of
+    `mojito.eval.exits` over the `entering` junction scenes (a note when the split has none)."""
+    from mojito.eval.exits import FOLLOW_BAR, SPREAD_BAR, TURN_HEADING, exit_study
+
+    if not entering:
+        return [f"No scene of the `{split}` split has an expert future that enters an intersection within the "
+                "4 s horizon, so the exits at junctions are not measured here.", ""]
+    f_unknown = samples_figure(model, data, shown, out / "samples_unknown.png", num_samples=num_samples,
+                               seed=seed, command="unknown")
+    s = exit_study(model, data, entering, num_samples=num_samples, seed=seed).summary()
+    return ["#### Exits at junctions", "",
+            "The scenes above are junction scenes (the expert's future enters an intersection within the 4 s "
+            "horizon). The same scenes and noise with the command withheld (NAVSIM's one-hot \"unknown\"):", "",
+            f"![samples, command withheld]({f_unknown.name})", "",
+            f"A sample's exit is its final heading relative to the ego (left above +{TURN_HEADING} rad, right below "
+            f"−{TURN_HEADING} rad, else straight); it is legal when the sample stays in the drivable area (DAC 1) "
+            f"and the junction has a lane connector that way. Over {s['junction_scenes']} junction scenes of the "
+            f"`{split}` split (at most {limit} are measured, spread over the split, to keep the report quick), "
+            f"{num_samples} samples each:", "",
+            f"- Command withheld: the samples reach at least two distinct legal exits in "
+            f"**{100 * s['two_legal_exits_unknown']:.0f} %** of the scenes (the bar: ≥ 2 distinct legal exits in "
+            f"≥ {100 * SPREAD_BAR:.0f} % of the scenes); mFDE {s['mfde_unknown']:.1f} m, MD {s['md_unknown']:.2f}.",
+            f"- Recorded command: **{100 * s['on_command_recorded']:.0f} %** of the "
+            f"{s['commanded_samples']} samples under a left, straight or right command take that exit legally "
+            f"(the bar: ≥ {100 * FOLLOW_BAR:.0f} %; the expert's own future does in "
+            f"{100 * s['on_command_expert']:.0f} % of these scenes, as the recorded command looks 20 m ahead; "
+            f"over the scenes where it does, {100 * s['on_command_where_expert']:.0f} % of the samples do); "
+            f"mFDE {s['mfde_recorded']:.1f} m, MD {s['md_recorded']:.2f}.",
+            ""]
 
 
 def capabilities_report(out: str | Path, world: str | Path, checkpoint: str | Path, *, split: str = "test",
-                        num_samples: int = 8, scenes: int = 6, seed: int = 0) -> str:
+                        num_samples: int = 8, scenes: int = 6, seed: int = 0,
+                        exit_scenes: int = DEFAULT_EXIT_SCENES) -> str:
     """The report section of the paper's qualitative claims for a trained checkpoint, figures written to `out`:
     instructions at a junction, the left/right command-following rate over the split's junction scenes, S
-    samples per scene, the left → straight fan, and attention over the camera strip; then any study tables
-    found under `out/study/*/table.md`."""
+    samples per junction scene under the recorded command and with it withheld, the exits they take over at
+    most `exit_scenes` junction scenes (`mojito.eval.exits`), the left → straight fan, and attention over the
+    camera strip; then any study tables found under `out/study/*/table.md`."""
     from mojito.agents import load_checkpoint_model
     from mojito.data.dataset import collate
     from mojito.data.split import Split
+    from mojito.eval.exits import junction_scenes
     from mojito.eval.instructions import command_following, plan_commands
     from mojito.instruct import instruct
 
@@ -232,9 +283,13 @@ def capabilities_report(out: str | Path, world: str | Path, checkpoint: str | Pa
                                 {f'"{p.text}" → {p.command.name}': pl for p, pl in zip(parsed, plans)},
                                 out / "instructions.png", title=f"scene {first['token'][:12]}",
                                 ground_truth=first["target"].numpy())
-    spread = list(range(0, len(feats), max(1, len(feats) // scenes)))[:scenes]
-    f_samples = samples_figure(model, data, torch.utils.data.Subset(feats, spread), out / "samples.png",
-                               num_samples=num_samples, seed=seed)
+    entering = junction_scenes(data, limit=exit_scenes)
+    if entering:
+        shown = data.features(model.config, _spread(entering, scenes), progress=False)
+    else:
+        shown = torch.utils.data.Subset(feats, _spread(list(range(len(feats))), scenes))
+    f_samples = samples_figure(model, data, shown, out / "samples.png", num_samples=num_samples, seed=seed)
+    exit_lines = exits_section(model, data, entering, out, shown, split, num_samples, seed, exit_scenes)
     f_fan = fan_figure(model, data, first, out / "instruction_fan.png", seed=seed)
     maps = attention_maps(model, collate([first]), seed=seed)[0]
     f_attn = plot_attention(stitched_camera(data, first["token"]), maps, out / "attention.png",
@@ -254,6 +309,7 @@ def capabilities_report(out: str | Path, world: str | Path, checkpoint: str | Pa
     lines += ["### Diverse trajectories", "",
               f"{num_samples} diffusion samples per scene under the recorded command, with the mean pairwise final "
               "displacement (mFDE) and DiffusionDrive's mode diversity (MD).", "", f"![samples]({f_samples.name})", "",
+              *exit_lines,
               "### Continuous instructions", "",
               "The command vector blended from left (0) to straight (1) in 7 steps, the same noise for each "
               "(paper Fig. (b)).", "", f"![instruction fan]({f_fan.name})", "",
