@@ -8,7 +8,7 @@ import pytest
 import torch
 
 from mojito.model import Mojito, MojitoConfig, example_batch
-from mojito.model.batch import mirror_scenes
+from mojito.model.batch import UNKNOWN_COMMAND, mirror_scenes, withhold_commands
 from mojito.model.diffusion import VPSDE, dpm_solver_pp
 
 # a very small config for properties that do not need `tiny`'s size
@@ -309,6 +309,77 @@ def test_mirrored_tokens_are_the_tokens_of_the_mirrored_cloud():
 
     assert token_set(m["lidar_points"][0].numpy(), m["lidar_centers"][0].numpy(), a.mask) == \
         token_set(b.points, b.centers, b.mask)
+
+
+def test_command_dropout_is_validated_and_the_tiny_preset_uses_it():
+    assert MojitoConfig.preset("tiny").command_dropout == 0.25 and MojitoConfig.preset("paper").command_dropout == 0.0
+    for bad in (1.0, -0.1, 2):
+        with pytest.raises(ValueError, match=r"command_dropout must be in \[0, 1\)"):
+            MojitoConfig.preset("tiny", command_dropout=bad)
+    for bad in ("0.25", True, None):
+        with pytest.raises(TypeError, match="command_dropout must be a number"):
+            MojitoConfig.preset("tiny", command_dropout=bad)
+
+
+def _statuses_encoded(model: Mojito, batch: dict, monkeypatch) -> torch.Tensor:
+    """The status that `loss` hands to `encode` (one loss call, generator seed 1)."""
+    seen = []
+    encode = model.encode
+
+    def spy(b, drop_sensors=None):
+        seen.append(b["status"].clone())
+        return encode(b, drop_sensors)
+
+    monkeypatch.setattr(model, "encode", spy)
+    model.loss(batch, gen(1))
+    monkeypatch.undo()
+    assert len(seen) == 1
+    return seen[0]
+
+
+def test_command_dropout_withholds_the_command_in_training_only(monkeypatch):
+    cfg = MojitoConfig.preset("tiny", **MICRO, command_dropout=0.999)
+    batch = example_batch(cfg, 16, gen(0))
+    batch["status"][:, :4] = torch.eye(4)[torch.arange(16) % 3]  # recorded left / straight / right
+    unknown = torch.tensor(UNKNOWN_COMMAND).expand(16, 4)
+    model = randomized(cfg).train()
+    seen = _statuses_encoded(model, batch, monkeypatch)
+    assert torch.equal(seen[:, :4], unknown)  # every command withheld ...
+    assert torch.equal(seen[:, 4:], batch["status"][:, 4:])  # ... and nothing else of the status touched
+    assert torch.equal(_statuses_encoded(model.eval(), batch, monkeypatch), batch["status"])  # eval: recorded
+    plain = randomized(cfg.replace(command_dropout=0.0)).train()
+    assert torch.equal(_statuses_encoded(plain, batch, monkeypatch), batch["status"])  # 0: recorded
+    # with every scene mirrored as well, the withheld command stays unknown and the lateral terms flip
+    both = randomized(cfg.replace(mirror_augment=1.0)).train()
+    seen = _statuses_encoded(both, batch, monkeypatch)
+    assert torch.equal(seen[:, :4], unknown)
+    assert torch.equal(seen[:, 4:], batch["status"][:, 4:] * torch.tensor([1.0, -1, 1, -1]))
+
+
+def test_command_dropout_withholds_about_its_fraction(monkeypatch):
+    cfg = MojitoConfig.preset("tiny", **MICRO, command_dropout=0.25, sensor_dropout=0.0)
+    batch = example_batch(cfg, 64, gen(0))
+    batch["status"][:, :4] = torch.eye(4)[torch.arange(64) % 3]
+    seen = _statuses_encoded(randomized(cfg).train(), batch, monkeypatch)
+    withheld = (seen[:, :4] == torch.tensor(UNKNOWN_COMMAND)).all(1)
+    assert 6 <= int(withheld.sum()) <= 26  # 16 expected of 64
+    assert torch.equal(seen[~withheld], batch["status"][~withheld])
+
+
+def test_withheld_commands_stay_unknown_under_mirroring():
+    cfg = MojitoConfig.preset("tiny", **MICRO)
+    batch = example_batch(cfg, 6, gen(0))
+    batch["status"][:, :4] = torch.eye(4)[[0, 2, 1, 0, 2, 3]]
+    withheld = torch.tensor([True, True, False, False, False, True])
+    mirrored = torch.tensor([True, False, True, True, False, True])
+    a = mirror_scenes(withhold_commands(batch, withheld), mirrored)
+    b = withhold_commands(mirror_scenes(batch, mirrored), withheld)
+    for key in batch:
+        assert torch.equal(a[key], b[key]), key
+    assert torch.equal(a["status"][withheld, :4], torch.tensor(UNKNOWN_COMMAND).expand(3, 4))
+    # the others: straight kept, left mirrored to right, right kept
+    assert torch.equal(a["status"][~withheld, :4], torch.eye(4)[[1, 2, 2]])
+    assert torch.equal(withhold_commands(batch, torch.zeros(6, dtype=torch.bool))["status"], batch["status"])
 
 
 def test_mirror_augment_mirrors_in_training_only():

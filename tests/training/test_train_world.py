@@ -113,3 +113,34 @@ def test_bev_rasters_come_from_the_worlds_scoring_scenes_and_are_learnable(world
     assert float(out["bev"]) < 0.5 * first, (first, float(out["bev"]))
     with pytest.raises(ValueError, match="needs scoring scenes"):
         Split(world, "train", metric_cache=tmp_path).with_bev(train_set.base, cfg)  # a cache folder without entries
+
+
+def test_training_starts_from_pretrained_sensor_encoders(world, tmp_path):
+    """`init_sensors`: the run's first weights hold the file's encoders; the planner's own parts do not."""
+    from mojito.model import Mojito
+    from mojito.model.weights import read_sensor_encoders, save_sensor_encoders
+
+    torch.set_num_threads(1)
+    model_cfg = MojitoConfig.preset("tiny", **MODEL)
+    torch.manual_seed(123)
+    source = Mojito(model_cfg)
+    with torch.no_grad():
+        for p in source.parameters():
+            p.add_(torch.randn_like(p))
+    path = save_sensor_encoders(source, tmp_path / "sensors.pt", {"seed": 1})
+    train_set, _ = training_datasets(world, "train", "", model_cfg)
+    common = dict(agent="mojito", preset="tiny", model=MODEL, batch_size=4, max_steps=2, warmup_steps=1, lr=1e-9,
+                  min_lr=0.0, checkpoint_every=2, eval_every=0, device="cpu", weight_decay=0.0)
+    runs = {}
+    for name, init in (("pretrained", str(path)), ("scratch", "")):
+        result = train(TrainConfig(**common, init_sensors=init, out=str(tmp_path / name)), train_set,
+                       collate_fn=collate, progress=False)
+        runs[name] = dict(load_checkpoint_model(str(result.checkpoint)).named_parameters())
+    saved = read_sensor_encoders(path)["tensors"]
+    qkv = "layers.0.image.attn.qkv.weight"
+    torch.testing.assert_close(runs["pretrained"][qkv], saved[qkv].float(), atol=1e-6, rtol=0)
+    assert not torch.allclose(runs["scratch"][qkv], saved[qkv].float(), atol=1e-3)
+    own = "layers.0.action.attn.qkv.weight"  # the planner's own part starts as it would without the file
+    torch.testing.assert_close(runs["pretrained"][own], runs["scratch"][own])
+    with pytest.raises(ValueError, match="has none"):
+        TrainConfig(agent="ego_mlp", init_sensors=str(path)).validate()

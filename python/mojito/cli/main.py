@@ -20,6 +20,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "plan": ("mojito.cli.plan", "plan a scene under a language instruction (e.g. \"turn left at the next junction\")"),
     "viz": ("mojito.cli.viz", "figures: attention over the camera strip, trajectory samples, the instruction fan"),
     "study": ("mojito.cli.study", "the paper's ablation (Table 5) and scaling (Table 6) studies, trained and scored"),
+    "pretrain": ("mojito.cli.pretrain", "pretrain MOJITO-tiny's camera and LiDAR encoders on synthetic logs (the demo's start)"),
     "train": ("mojito.cli.train", "train MOJITO or the ego-status MLP baseline (one process or torchrun DDP)"),
     "eval": ("mojito.cli.eval", "plan a split with a checkpoint or a baseline, score PDMS/EPDMS, write tables"),
 }

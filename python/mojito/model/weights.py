@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import argparse
 import re
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import torch
@@ -210,4 +210,98 @@ def load_uni3d(model: Mojito, path: str | Path) -> LoadReport:
     names = [f"lidar_embed.{n}" for n in embed]
     names += [f"layers.{i}.lidar.{n}" for i in range(cfg.depth) for n in _EVA_BLOCK]
     ld.check_complete(names)
+    return ld.report
+
+
+# ------------------------------------------------------------------------------ MOJITO's own sensor encoders
+
+SENSOR_ENCODERS_FORMAT = "mojito-sensor-encoders/1"
+
+
+def sensor_tensor_names(model: Mojito) -> list[str]:
+    """The model's sensor-encoder tensors: the image and LiDAR streams (embeddings, branch blocks, their
+    joint-attention projections) and the BEV head that reads them. The action stream, the status and time
+    embeddings and the final layer are not among them: they are what a planner learns from its own data."""
+    n_sensor_streams = len(model.config.modalities)
+    names = []
+    for name, _ in list(model.named_parameters()) + list(model.named_buffers()):
+        parts = name.split(".")
+        if parts[0] in ("patch_embed", "lidar_embed", "bev_head"):
+            names.append(name)
+        elif parts[0] == "layers" and parts[2] in ("image", "lidar", "lidar_norm"):
+            names.append(name)
+        elif parts[0] == "layers" and parts[2] == "joint" and int(parts[4]) < n_sensor_streams:
+            names.append(name)
+    return names
+
+
+def _plain(config: object) -> dict[str, object]:
+    """A config as plain data (tuples as lists, as a weights-only torch file holds them)."""
+    def plain(v):
+        return [plain(x) for x in v] if isinstance(v, (tuple, list)) else v
+    return {k: plain(v) for k, v in asdict(config).items()}
+
+
+def save_sensor_encoders(model: Mojito, path: str | Path, about: dict[str, object]) -> Path:
+    """Write the model's sensor encoders (floating tensors as float16; `load_sensor_encoders` reads them back) with its config and
+    `about` (how they were made: command, seed, data). Never replaces an existing file."""
+    path = Path(path)
+    if path.exists():
+        raise ValueError(f"{path} exists; choose another file (sensor encoders are never overwritten)")
+    state = dict(model.named_parameters()) | dict(model.named_buffers())
+    tensors = {n: state[n].detach().to("cpu", torch.float16 if state[n].is_floating_point() else state[n].dtype).clone()
+               for n in sensor_tensor_names(model)}
+    torch.save({"format": SENSOR_ENCODERS_FORMAT, "config": _plain(model.config), "about": dict(about), "tensors": tensors}, path)
+    return path
+
+
+def read_sensor_encoders(path: str | Path) -> dict[str, object]:
+    """The content of a sensor-encoder file (format, config, about, tensors), checked for its shape."""
+    path = Path(path)
+    if not path.is_file():
+        raise ValueError(f"sensor-encoder file not found: {path}")
+    try:
+        obj = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as e:
+        raise ValueError(f"{path}: cannot be read as a torch file of tensors ({type(e).__name__}: "
+                         f"{str(e).splitlines()[0][:200]})") from e
+    if not isinstance(obj, dict) or obj.get("format") != SENSOR_ENCODERS_FORMAT:
+        raise ValueError(f"{path}: not a MOJITO sensor-encoder file (format {SENSOR_ENCODERS_FORMAT!r})")
+    tensors, config, about = obj.get("tensors"), obj.get("config"), obj.get("about")
+    if not (isinstance(tensors, dict) and tensors and all(isinstance(k, str) and isinstance(v, Tensor)
+                                                           for k, v in tensors.items())):
+        raise ValueError(f"{path}: 'tensors' must be a non-empty dict of name -> tensor")
+    if not isinstance(config, dict) or not isinstance(about, dict):
+        raise ValueError(f"{path}: 'config' and 'about' must be dicts")
+    bad = [k for k, v in tensors.items() if not torch.isfinite(v.float()).all()]
+    if bad:
+        raise ValueError(f"{path}: tensor(s) with NaN or inf, e.g. {bad[:3]}")
+    return obj
+
+
+def load_sensor_encoders(model: Mojito, path: str | Path) -> LoadReport:
+    """Copy pretrained sensor encoders (`save_sensor_encoders`) into `model`, which must have the same sensor
+    sizes; every sensor tensor of the model must be in the file, except the BEV head's (a model without one
+    skips the file's). The rest of the model keeps its initialisation."""
+    obj = read_sensor_encoders(path)
+    tensors, saved = obj["tensors"], obj["config"]
+    mine = _plain(model.config)
+    ld = _Loader(model, str(path))
+    wanted = set(sensor_tensor_names(model))
+    for key, value in tensors.items():
+        if key in wanted:
+            if tuple(value.shape) != tuple(ld.params[key].shape):
+                differ = sorted(k for k in ("width", "depth", "heads", "joint_heads", "image_size", "patch_size",
+                                            "num_pillars", "points_per_pillar", "point_features", "pointnet_dims",
+                                            "lidar_pos_hidden", "modalities", "bev_grid", "bev_patch")
+                                if saved.get(k) != mine.get(k))
+                raise ValueError(f"{path}: {key} has shape {tuple(value.shape)}, the model's {tuple(ld.params[key].shape)}"
+                                 f" (config fields that differ: {differ or 'none'})")
+            ld.copy(key, value, key)
+        elif key.startswith("bev_head."):
+            ld.skip(key, "the model has no BEV head (bev_weight 0)")
+        else:
+            raise ValueError(f"{path}: {key!r} is not a sensor-encoder tensor of this model "
+                             f"(modalities {model.config.modalities}, file {saved.get('modalities')})")
+    ld.check_complete(sorted(n for n in wanted if not n.startswith("bev_head.")))
     return ld.report

@@ -25,6 +25,8 @@ class TrainConfig:
     agent: str = option("mojito", "what to train: MOJITO or NAVSIM's ego-status MLP baseline", choices=AGENT_KINDS)
     preset: str = option("tiny", "model preset ('tiny' | 'paper' for mojito)")
     model: dict[str, Any] = option(factory=dict, help="model-config overrides, e.g. {'depth': 3}")
+    init_sensors: str = option("", "start MOJITO's image and LiDAR encoders from this sensor-encoder file "
+                               "(`mojito pretrain`); the rest of the model starts from scratch")
     # data
     data: str = option("", "a feature cache / data root (see mojito.data); empty when datasets are passed in")
     train_split: str = option("train", "split (log folder) to train on")
@@ -62,6 +64,8 @@ class TrainConfig:
         """Reject inconsistent settings with a message naming the field."""
         if self.agent not in AGENT_KINDS:
             raise ValueError(f"agent must be one of {AGENT_KINDS}, got {self.agent!r}")
+        if self.init_sensors and self.agent != "mojito":
+            raise ValueError(f"init_sensors starts MOJITO's sensor encoders; the {self.agent} agent has none")
         for name in ("batch_size", "max_steps", "checkpoint_every", "log_every"):
             if getattr(self, name) <= 0:
                 raise ValueError(f"{name} must be positive, got {getattr(self, name)}")

@@ -24,6 +24,7 @@ from torch.utils.data import DataLoader, Dataset, default_collate
 
 from mojito.agents.registry import DISPLAY_NAMES, build_config, build_model, config_to_dict
 from mojito.eval.evaluate import HeldOutEvaluator
+from mojito.model.weights import load_sensor_encoders
 from mojito.training.config import TrainConfig, derive_seed, lr_at
 from mojito.training.ema import WeightAverage
 from mojito.training.runtime import (CHECKPOINT, TRAIN_LOG, VAL_LOG, CsvLog, Distributed, TensorBoard, barrier,
@@ -64,7 +65,12 @@ def train(cfg: TrainConfig, train_set: Dataset, val_set: Dataset | None = None, 
 
     seed_everything(derive_seed(cfg.seed, 0xC0FFEE))  # identical initial weights on every rank
     model_cfg = build_config(cfg.agent, cfg.preset, cfg.model)
-    model = build_model(cfg.agent, model_cfg).to(env.device)
+    model = build_model(cfg.agent, model_cfg)
+    if cfg.init_sensors and not cfg.resume:  # a resumed run's checkpoint holds the fine-tuned encoders
+        report = load_sensor_encoders(model, cfg.init_sensors)
+        if env.is_main:
+            log.info("sensor encoders from %s: %d tensors", cfg.init_sensors, len(report.loaded))
+    model = model.to(env.device)
     params = [p for p in model.parameters() if p.requires_grad]
     # the fused kernel: one pass over all parameters instead of one small op per tensor (CPU and CUDA have it)
     optimizer = torch.optim.AdamW(params, lr=cfg.peak_lr(), weight_decay=cfg.weight_decay,
