@@ -71,3 +71,20 @@ def test_round_trip_and_kinds(tmp_path):
         assert torch.equal(v, loaded.state_dict()[k])
     with pytest.raises(TypeError):
         agent_kind(torch.nn.Linear(2, 2))
+
+
+def test_a_mojito_checkpoint_saved_before_command_dropout_still_loads(tmp_path):
+    from mojito.agents.registry import config_to_dict
+
+    config = build_config("mojito", "tiny", {"depth": 1, "width": 32, "heads": 1, "joint_heads": 2,
+                                            "action_heads": 2, "command_dropout": 0.25})
+    model = build_model("mojito", config)
+    saved = config_to_dict(config)
+    del saved["command_dropout"]  # the config as checkpoints wrote it before the field existed
+    path = tmp_path / "old.pt"
+    torch.save({"kind": "mojito", "model_config": saved, "model": model.state_dict()}, path)
+    loaded = load_checkpoint_model(path)
+    assert loaded.config.command_dropout == 0.0  # trained without it
+    assert loaded.config == config.replace(command_dropout=0.0)
+    for k, v in model.state_dict().items():
+        assert torch.equal(v, loaded.state_dict()[k])

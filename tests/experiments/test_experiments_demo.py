@@ -11,7 +11,11 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # tests/ (support.
 
 from support import small_world  # noqa: E402
 
-from mojito.experiments.demo import DemoConfig, prepare_out, run_demo  # noqa: E402
+from mojito.experiments.demo import DemoConfig, prepare_out, run_demo, sensor_encoders  # noqa: E402
+from mojito.experiments.pretrain import demo_seed_overlaps  # noqa: E402
+from mojito.model import Mojito, MojitoConfig  # noqa: E402
+from mojito.model.weights import load_sensor_encoders, save_sensor_encoders  # noqa: E402
+from mojito.pretrained import TINY_SENSORS, shipped  # noqa: E402
 
 
 @pytest.fixture(scope="module")
@@ -29,12 +33,22 @@ def test_refuses_a_non_empty_out_without_overwrite(tmp_path):
     prepare_out(tmp_path / "fresh", overwrite=False)  # a new or empty folder is fine
 
 
+def encoders(path: Path, depth: int = 1, **about) -> Path:
+    """A sensor-encoder file of a tiny model of `depth` layers, made by the pretraining job of seed 100000."""
+    model = Mojito(MojitoConfig.preset("tiny", depth=depth))
+    return save_sensor_encoders(model, path, {"seed": 100_000, "camera_width": 160, "camera_height": 90,
+                                              "logs": 2, "steps": 3, **about})
+
+
 def test_demo_writes_the_report_tables_and_figures(world, tmp_path):
     out = tmp_path / "demo"
+    init = encoders(tmp_path / "sensors.pt")
     report = run_demo(DemoConfig(out=str(out), world=str(world), train_logs=4, test_logs=3, steps=4, batch_size=4,
-                                 mlp_steps=20, model={"depth": 1}, figures=2, threads=1))
+                                 mlp_steps=20, model={"depth": 1}, figures=2, threads=1, init_sensors=str(init)))
     text = report.read_text()
-    for needle in ("| MOJITO |", "| Ego-status MLP |", "| Constant velocity |", "PDMS", "EPDMS",
+    assert "encoders start from weights pretrained on 2 synthetic logs of their own (world seed 100000" in text
+    for needle in ("| MOJITO |", "| Ego-status MLP |", "| Constant velocity |", "| MOJITO, sensors masked |",
+                   "with every sensor masked at planning time", "PDMS", "EPDMS",
                    "bev_scenes.png", "camera_strip.png", "loss_curve.png", "## World ladder", "| Expert (logged future) |"):
         assert needle in text, needle
     for png in ("bev_scenes.png", "camera_strip.png", "loss_curve.png"):
@@ -66,3 +80,30 @@ def test_plan_projection_into_the_camera_strip(camera_size):
     assert len(left[0]) == 1 and len(left[1]) == 0 and left[0][0][0] < 256 / 3
     behind = project_to_strip(np.array([[-10.0, 0.0, 0.0]]), cams, np.eye(4), size, camera_size)
     assert all(len(uv) == 0 for uv in behind)
+
+
+def test_sensor_encoders_pretrained_on_the_demos_logs_or_cameras_are_refused(world, tmp_path):
+    init = encoders(tmp_path / "sensors.pt")
+    assert sensor_encoders(DemoConfig(init_sensors=""))[0] == ""
+    assert sensor_encoders(DemoConfig(init_sensors=str(init)))[0] == str(init)
+    for seed in (100_000, 99_000, 98_000, 101_000):  # the demo's train, val or test split is a pretraining split
+        assert demo_seed_overlaps(seed, 100_000)
+        with pytest.raises(ValueError, match="shares logs"):
+            sensor_encoders(DemoConfig(init_sensors=str(init), seed=seed))
+    assert not any(demo_seed_overlaps(seed, 100_000) for seed in range(1000))
+    with pytest.raises(ValueError, match="240 x 135"):
+        sensor_encoders(DemoConfig(init_sensors=str(init), camera_width=240, camera_height=135))
+    sensor_encoders(DemoConfig(init_sensors=str(init), world=str(world)))  # the small world: seed 0, 160 x 90
+    with pytest.raises(ValueError, match="not found"):
+        sensor_encoders(DemoConfig(init_sensors=str(tmp_path / "missing.pt")))
+
+
+def test_the_shipped_encoders_fit_the_tiny_preset_and_none_of_the_demos_seeds():
+    path = shipped(TINY_SENSORS)
+    report = load_sensor_encoders(Mojito(MojitoConfig.preset("tiny")), path)
+    assert report.loaded and all(k.startswith("bev_head.") for k in report.skipped)
+    about = sensor_encoders(DemoConfig())[1]
+    assert about["command"] == "mojito pretrain" and about["world_version"] == "v2"
+    assert (about["camera_width"], about["camera_height"]) == (DemoConfig.camera_width, DemoConfig.camera_height)
+    with pytest.raises(ValueError, match="no shipped weight file"):
+        shipped("nothing.pt")

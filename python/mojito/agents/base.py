@@ -28,3 +28,16 @@ class Planner(Protocol):
 
     def plan(self, batch: dict[str, torch.Tensor], num_samples: int = 1, steps: int = 2,
              generator: torch.Generator | None = None) -> torch.Tensor: ...
+
+
+class SensorsMasked:
+    """A planner with a `drop_sensors` switch (MOJITO) planning every scene with all its sensor keys masked:
+    what its plans are without perception. Its PDMS below the planner's is what the sensors are worth."""
+
+    def __init__(self, planner) -> None:
+        self.planner = planner
+
+    def plan(self, batch: dict[str, torch.Tensor], num_samples: int = 1, steps: int = 2,
+             generator: torch.Generator | None = None) -> torch.Tensor:
+        drop = torch.ones(batch["status"].shape[0], dtype=torch.bool, device=batch["status"].device)
+        return self.planner.plan(batch, num_samples=num_samples, steps=steps, generator=generator, drop_sensors=drop)

@@ -9,7 +9,9 @@ Sized to finish well within 15 minutes on 2 CPU cores (measured times: benchmark
 
 from __future__ import annotations
 
+import json
 import logging
+import re
 import shutil
 import sys
 import time
@@ -20,12 +22,15 @@ from typing import Any
 import torch
 
 from mojito._config import option
-from mojito.agents import ConstantVelocityAgent, load_checkpoint_model
+from mojito.agents import ConstantVelocityAgent, SensorsMasked, load_checkpoint_model
 from mojito.data.dataset import StatusOnly, collate
 from mojito.data.split import Split, training_datasets
 from mojito.eval.evaluate import evaluate, hard_subset, held_out_evaluator, score_plans, subset, write_csv
 from mojito.eval.scenes import eval_scenes
+from mojito.experiments.pretrain import demo_seed_overlaps
 from mojito.model import MojitoConfig
+from mojito.model.weights import read_sensor_encoders
+from mojito.pretrained import TINY_SENSORS, shipped
 from mojito.report.figures import bev_grid, camera_strip, loss_curve
 from mojito.report.qualitative import capabilities_report
 from mojito.report.tables import agent_table
@@ -62,6 +67,9 @@ class DemoConfig:
     ema_decay: float = option(0.995, "MOJITO plans with the EMA of its weights (the MLP baseline is NAVSIM's: no EMA)")
     mlp_steps: int = option(1500, "ego-status MLP optimiser steps")
     model: dict[str, Any] = option(factory=dict, help="MOJITO-tiny config overrides")
+    init_sensors: str = option("shipped", "MOJITO-tiny's camera and LiDAR encoders at the start: 'shipped' (pretrained "
+                               "on synthetic logs that are none of the demo's: mojito.pretrained), a file of "
+                               "`mojito pretrain`, or '' to learn them from the demo's logs alone")
     figures: int = option(6, "held-out scenes drawn in BEV")
     threads: int = option(0, "torch threads; 0 = all cores, or 1 on a machine already busy (OpenMP spins when oversubscribed)")
     world: str = option("", "reuse this synthesised world (train/val/test splits) instead of writing one into --out")
@@ -88,9 +96,32 @@ def prepare_out(path: Path, overwrite: bool) -> None:
     path.mkdir(parents=True, exist_ok=True)
 
 
+def sensor_encoders(cfg: DemoConfig) -> tuple[str, dict[str, Any]]:
+    """The sensor-encoder file the demo starts from ('' for none) and its `about`; ValueError when the file was
+    pretrained on logs this demo would test on, or on cameras of another size (a reused world is checked
+    through its `world.json`)."""
+    if not cfg.init_sensors:
+        return "", {}
+    path = str(shipped(TINY_SENSORS)) if cfg.init_sensors == "shipped" else cfg.init_sensors
+    about = read_sensor_encoders(path)["about"]
+    world = {"seed": cfg.seed, "width": cfg.camera_width, "height": cfg.camera_height}
+    if cfg.world:
+        marker = Path(cfg.world) / "world.json"
+        world = json.loads(marker.read_text()) if marker.is_file() else {}
+    if "seed" in about and "seed" in world and demo_seed_overlaps(int(world["seed"]), int(about["seed"])):
+        raise ValueError(f"{path} was pretrained on the world of seed {about['seed']}, which shares logs with this "
+                         f"demo's world (seed {world['seed']}); choose another --seed or pass --init-sensors ''")
+    size, mine = (about.get("camera_width"), about.get("camera_height")), (world.get("width"), world.get("height"))
+    if "width" in world and size != mine:
+        raise ValueError(f"{path} was pretrained on {size[0]} x {size[1]} cameras, this demo's world has "
+                         f"{mine[0]} x {mine[1]}; pass --init-sensors '' to learn the encoders here")
+    return path, about
+
+
 def run_demo(cfg: DemoConfig) -> Path:
     """Run every step; returns the path of report.md."""
     out = Path(cfg.out)
+    init_sensors, pretrained = sensor_encoders(cfg)
     prepare_out(out, cfg.overwrite)
     torch.set_num_threads(cfg.threads or _auto_threads())
     timings: dict[str, float] = {}
@@ -118,8 +149,8 @@ def run_demo(cfg: DemoConfig) -> Path:
     log.info("3/5 training MOJITO-tiny (%d steps, batch %d) on %d samples", cfg.steps, cfg.batch_size, len(train_set))
     common = dict(preset="tiny", batch_size=cfg.batch_size, lr=cfg.lr, min_lr=cfg.lr / 50, seed=cfg.seed,
                   device="cpu", log_every=10)
-    mojito_cfg = TrainConfig(agent="mojito", model=dict(cfg.model), max_steps=cfg.steps, ema_decay=cfg.ema_decay,
-                             warmup_steps=max(1, cfg.steps // 20), checkpoint_every=max(1, cfg.steps // 4),
+    mojito_cfg = TrainConfig(agent="mojito", model=dict(cfg.model), init_sensors=init_sensors, max_steps=cfg.steps,
+                             ema_decay=cfg.ema_decay, warmup_steps=max(1, cfg.steps // 20), checkpoint_every=max(1, cfg.steps // 4),
                              eval_every=max(1, cfg.steps // 4), out=str(out / "mojito"), **common)
     evaluator = held_out_evaluator(Split(world, "val") if cfg.val_logs else None, model_cfg, limit=48)
     mojito_run = train(mojito_cfg, train_set, val_set, evaluator=evaluator, collate_fn=collate)
@@ -135,28 +166,30 @@ def run_demo(cfg: DemoConfig) -> Path:
 
     t = time.perf_counter()
     log.info("5/5 evaluating on %d held-out scenes", len(test_scenes))
-    agents = {"MOJITO": load_checkpoint_model(str(mojito_run.checkpoint)),
+    mojito = load_checkpoint_model(str(mojito_run.checkpoint))
+    agents = {"MOJITO": mojito, "MOJITO, sensors masked": SensorsMasked(mojito),
               "Ego-status MLP": load_checkpoint_model(str(mlp_run.checkpoint)),
               "Constant velocity": ConstantVelocityAgent()}
     results = {name: evaluate(agent, test_scenes, name, seed=cfg.seed)
                for name, agent in agents.items()}
     for name, result in results.items():
-        write_csv(result, out / f"scenes_{name.lower().replace(' ', '_').replace('-', '_')}.csv")
+        write_csv(result, out / f"scenes_{re.sub(r'[^a-z0-9]+', '_', name.lower())}.csv")
     expert = score_plans(test_scenes, {s.token: s.ground_truth() for s in test_scenes}, "Expert (logged future)")
     timings["evaluate"] = time.perf_counter() - t
 
     hard = hard_subset(test_scenes, results["Constant velocity"])
-    names = ["MOJITO", "Ego-status MLP", "Constant velocity"]
+    names = ["MOJITO", "Ego-status MLP", "Constant velocity", "MOJITO, sensors masked"]
     on_all = [results[n] for n in names]
     on_hard = [subset(results[n], hard) for n in names]
     ladder = [subset(r, hard) for r in (results["Constant velocity"], results["Ego-status MLP"], expert)]
 
     t = time.perf_counter()
-    figures = _figures(out, test_split, test_scenes, results, hard, cfg)
+    shown = {name: r for name, r in results.items() if name != "MOJITO, sensors masked"}
+    figures = _figures(out, test_split, test_scenes, shown, hard, cfg)
     timings["figures"] = time.perf_counter() - t
     timings["total"] = time.perf_counter() - t0
 
-    report = _report(cfg, on_hard, on_all, figures, timings, len(train_set), ladder)
+    report = _report(cfg, on_hard, on_all, figures, timings, len(train_set), ladder, pretrained)
     report += "\n" + capabilities_report(out, world, mojito_run.checkpoint, seed=cfg.seed)
     path = out / "report.md"
     path.write_text(report)
@@ -208,22 +241,30 @@ def _world_ladder(cfg: DemoConfig, ladder: list) -> list[str]:
 
 
 def _report(cfg: DemoConfig, on_hard: list, on_all: list, figures: dict[str, str], timings: dict[str, float],
-            n_train: int, ladder: list) -> str:
-    mojito, mlp, cv = on_hard
+            n_train: int, ladder: list, pretrained: dict[str, Any]) -> str:
+    mojito, mlp, cv, masked = on_hard
+    start = ("Its camera and LiDAR encoders start from weights pretrained on "
+             f"{pretrained.get('logs', '?')} synthetic logs of their own (world seed {pretrained.get('seed', '?')}, "
+             f"{pretrained.get('steps', '?')} steps: `mojito pretrain`), none of them a log of this demo; the rest "
+             "of the planner starts from scratch." if pretrained else
+             "Every weight starts from scratch (no pretrained encoders).")
     n_hard, n_all = len(mojito.rows), len(on_all[0].rows)
     lines = [
         "# mojito demo report", "",
         f"MOJITO-tiny trained on {n_train} synthetic scenes ({cfg.train_logs} logs) for {cfg.steps} steps at batch "
         f"{cfg.batch_size} on a CPU; evaluated with the NAVSIM-exact PDM scorer on {cfg.test_logs} held-out logs, "
-        "against NAVSIM's two baselines (constant velocity; the ego-status MLP trained on the same scenes).", "",
+        "against NAVSIM's two baselines (constant velocity; the ego-status MLP trained on the same scenes). "
+        + start, "",
         f"## Held-out scenes, navtest-style ({n_hard} of {n_all} scenes)", "",
         "NAVSIM builds navtrain / navtest without the scenes that constant velocity already drives with "
         "PDMS ≥ 0.8 (the NAVSIM paper; that is why it scores 20.6 on navtest). The same filter on our held-out "
         "scenes:", "",
         "NAVSIM v1.1 (PDMS, %):", "", agent_table(on_hard, "v1"), "",
         "NAVSIM v2 (EPDMS, %):", "", agent_table(on_hard, "v2"), "",
-        f"MOJITO − constant velocity: **{100 * (mojito.pdms - cv.pdms):+.1f}** PDMS points (bar: +20); "
-        f"MOJITO − ego-status MLP: **{100 * (mojito.pdms - mlp.pdms):+.1f}** points (bar: +5).", "",
+        f"MOJITO − constant velocity: **{100 * (mojito.pdms - cv.pdms):+.1f}** PDMS points (bar: +40); "
+        f"MOJITO − ego-status MLP: **{100 * (mojito.pdms - mlp.pdms):+.1f}** points (bar: +10); "
+        f"MOJITO − MOJITO with every sensor masked at planning time: **{100 * (mojito.pdms - masked.pdms):+.1f}** "
+        "points (what its perception is worth; bar: +5).", "",
         *_world_ladder(cfg, ladder),
         f"## All {n_all} held-out scenes", "", "NAVSIM v1.1 (PDMS, %):", "", agent_table(on_all, "v1"), "",
         "NAVSIM v2 (EPDMS, %):", "", agent_table(on_all, "v2"), "",
