@@ -6,5 +6,6 @@
 
 namespace mojito::bind {
 void lidar(pybind11::module_& m);
+void pickle(pybind11::module_& m);
 void scoring(pybind11::module_& m);
 }  // namespace mojito::bind

@@ -227,6 +227,9 @@ try:
         pickle.loads(data)
     elif sys.argv[1] == "file":
         read_pickle_file(data.decode(), allowed={}, what="bomb", max_bytes=64 << 20)
+    elif sys.argv[1] == "cache":  # with the stand-ins of the metric-cache reader
+        from mojito.scoring.metric_cache.unpickle import cache_globals
+        loads(data, allowed=cache_globals(), what="reproducer", max_bytes=64 << 20)
     else:
         loads(data, allowed={}, what="reproducer", max_bytes=64 << 20)
 except ValueError as err:  # (MemoryError is no ValueError: it fails the test)
@@ -587,3 +590,140 @@ def test_error_types() -> None:
     with pytest.raises(ValueError, match="malformed pickle") as info:  # the machine's own error, chained
         _load(b"\x80\x05h\x07.")
     assert info.value.__cause__ is not None and not isinstance(info.value, UnsafePickleError)
+
+
+# -- the C++ opcode scan against a Python reference --------------------------------------------------------
+
+
+def _reference_scan(data: bytes) -> str | None:
+    """The opcode scan in Python, from pickletools' table (what `mojito._core.scan_pickle` must agree with):
+    the message of the first defect, or None."""
+    sizes = {pickletools.TAKEN_FROM_ARGUMENT1: 1, pickletools.TAKEN_FROM_ARGUMENT4: 4,
+             pickletools.TAKEN_FROM_ARGUMENT4U: 4, pickletools.TAKEN_FROM_ARGUMENT8U: 8}  # fmt: skip
+    table = {ord(op.code): op for op in pickletools.opcodes}
+    refused = {"PERSID", "BINPERSID", "EXT1", "EXT2", "EXT4", "NEXT_BUFFER", "READONLY_BUFFER"}
+    if len(data) < 3 or data[0] != 0x80 or not 2 <= data[1] <= 5:
+        return "not a pickle of protocol 2 to 5"
+    i, n = 2, len(data)
+    while i < n:
+        op = table.get(data[i])
+        if op is None:
+            return f"invalid opcode {data[i]:#04x} at byte {i}"
+        if op.name in refused:
+            return f"opcode {op.name} refused"
+        if op.name == "STOP":
+            return None if i + 1 == n else f"{n - i - 1} bytes after the STOP opcode"
+        if op.name == "LONG_BINPUT":
+            if int.from_bytes(data[i + 1 : i + 5], "little") > i:
+                return f"LONG_BINPUT at byte {i} names a memo index past its offset"
+            i += 5
+        elif op.arg is None or op.arg.n >= 0:
+            i += 1 + (op.arg.n if op.arg else 0)
+        elif op.arg.n == pickletools.UP_TO_NEWLINE:
+            end = data.find(b"\n", i + 1)
+            if end > 0 and op.arg.name == "stringnl_noescape_pair":
+                end = data.find(b"\n", end + 1)
+            if end < 0:
+                break
+            if op.name == "PUT" and not (data[i + 1 : end].isdigit() and int(data[i + 1 : end]) <= i):
+                return f"PUT at byte {i} names a memo index past its offset"
+            i = end + 1
+        else:
+            k = sizes[op.arg.n]
+            if i + 1 + k > n:
+                break
+            i += 1 + k + int.from_bytes(data[i + 1 : i + 1 + k], "little")
+    return "truncated (no STOP opcode)"
+
+
+def _scan_agrees(data: bytes) -> None:
+    from mojito import _core
+
+    assert _core.scan_pickle(data) == _reference_scan(data), data[:80]
+
+
+def test_the_scan_knows_every_opcode_as_pickletools_does() -> None:
+    """Each of the 256 bytes as an opcode, followed by arguments of every shape: short, long, a newline, two,
+    digits of a memo index below and past the offset, huge lengths."""
+    tails = [b"", b".", b"\0", b"\0" * 8 + b".", b"1\n.", b"1\n2\n.", b"9999\n.", b"\n.", b"x\n.", b"\x01\0\0\0a.",
+             b"\xff" * 8 + b".", b"\x02\0\0\0\0\0\0\0ab.", b"\x01a.", b"\x05\0\0\0.", b"12345678901234567890\n."]
+    for protocol in (0, 1, 2, 3, 4, 5, 6):
+        for code in range(256):
+            for tail in tails:
+                _scan_agrees(bytes([0x80, protocol, code]) + tail)
+    _scan_agrees(b"")
+    _scan_agrees(b"\x80")
+
+
+def test_the_scan_agrees_on_real_mutated_and_truncated_pickles(shared: Path) -> None:
+    """Every prefix of a few pickles, and 3000 seeded mutations (byte flips, insertions, deletions) of them and
+    of an official cache."""
+    import random
+
+    rng = random.Random(7)
+    samples = [pickle.dumps(v, protocol=p) for p in PROTOCOLS for v in (_arrays()[:6], _objects(), {"a": (1, 2.5)})]
+    samples.append(lzma.decompress((shared / "navsim_vectors" / "v2" / "vis_001.pkl").read_bytes()))
+    samples.append(b"\x80\x02]p1073741824\n.")
+    for s in samples[:-2]:
+        for n in range(0, len(s) + 1, max(1, len(s) // 200)):
+            _scan_agrees(s[:n])
+    for k in range(3000):
+        blob = bytearray(samples[k % len(samples)])
+        for _ in range(1 + k % 4):
+            p = rng.randrange(len(blob))
+            kind = rng.randrange(3)
+            if kind == 0:
+                blob[p] = rng.randrange(256)
+            elif kind == 1:
+                blob[p:p] = bytes([rng.choice(b"pr\n.0123456789\x8e\x96BXc(")])
+            else:
+                del blob[p]
+        _scan_agrees(bytes(blob))
+
+
+def test_the_scan_takes_bytes_only() -> None:
+    from mojito import _core
+
+    with pytest.raises(TypeError):
+        _core.scan_pickle(bytearray(b"\x80\x05N."))  # mutable: it is read with the GIL released
+    assert _load(bytearray(_pickle(_p(1)))) == 1  # (loads copies other buffers into bytes first)
+
+
+# -- the loader's own code paths, each in its own process ---------------------------------------------------
+
+
+def _in_itself() -> np.ndarray:
+    a = np.empty(1, dtype=object)
+    a[0] = [a]
+    return a
+
+
+_SCALAR = _global("numpy.core.multiarray", "scalar") + b"(" + F8 + _p(struct.pack("<d", 2.5)) + b"tR"
+
+HOSTILE = {
+    "scalar_build": (_pickle(_SCALAR, _p((1, (10**6,), b"x" * 8, False, [1])), b"b"), b"takes none"),
+    "frombuffer_build": (_pickle(_frombuffer(b"\0" * 8, F8, (1,)), _array_state((10**6,), OBJ, _p([1])), b"b"),
+                         b"takes none"),  # fmt: skip
+    "second_build": (_pickle(_reconstruct(_array_state((1,), OBJ, _p([1]))), _array_state((10**6,), OBJ, _p([1])),
+                             b"b"), b"twice"),  # fmt: skip
+    "object_dtype_with_bytes": (_pickle(_reconstruct(_array_state((10**6,), OBJ, _p(b"\0" * 8)))),
+                                b"one object per element"),  # fmt: skip
+    "numeric_dtype_with_list": (_pickle(_reconstruct(_array_state((2,), F8, _p([1.0, 2.0])))), b"not the 16 bytes"),
+    "dtype_in_result": (_pickle(b"]", F8, b"a"), b"loaded"),  # swapped for its np.dtype
+    "dtype_in_a_set": (_pickle(b"\x8f(", F8, b"\x90"), b"unhashable"),
+    "stub_without_state_in_a_slot": (_pickle(_global("nuplan.common.actor_state.vehicle_parameters",
+                                                     "VehicleParameters"), b"(", _reconstruct(None), b"tR"),
+                                     b"never got its BUILD state", "cache"),  # fmt: skip
+    "object_array_in_itself_via_a_list": (pickle.dumps(_in_itself(), protocol=5), b"contains itself"),
+    "deep_tuples": (b"\x80\x05" + b"(" * 50_000 + b"t" * 50_000 + b".", b"deeper than"),
+    "huge_length": (b"\x80\x05\x8e" + b"\xff" * 8 + b".", b"truncated"),
+    "huge_put": (b"\x80\x02]p" + b"9" * 10_000 + b"\n.", b"memo index past its offset"),
+}
+
+
+@pytest.mark.parametrize("name", sorted(HOSTILE))
+def test_hostile_cases_of_the_scan_swap_and_scalars_in_a_limited_process(name: str) -> None:
+    data, expected, *mode = HOSTILE[name]
+    proc = _child(data, *mode)
+    assert proc.returncode == 0 and expected in proc.stdout, (proc.returncode, proc.stdout, proc.stderr[-2000:])
+    assert b"MemoryError" not in proc.stdout

@@ -9,14 +9,15 @@ to this module's builders, which check the state from primitives (a dtype from a
 the shape, the byte count, the order) and build each array with `np.frombuffer(...).reshape(...).copy()`.
 While the pickle runs it holds inert stubs only, so no BUILD opcode reaches a numpy `__setstate__`; then one
 pass over the result swaps each stub for its array, scalar or dtype and refuses one that never got its state.
+The opcode scan and that pass run in C++ (`mojito._core.scan_pickle`, `swap_stubs`); their rules are here.
 
 Bounds, checked before what they guard is allocated: the input (and decompressed) size, the bytes of all
 arrays one load builds, the nesting depth, the memo indices (CPython's C unpickler, before gh-115952,
 zero-fills a memo table sized by the largest PUT index: 7 bytes can ask for gigabytes). Every failure is a
 ValueError: `UnsafePickleError` for what these checks refuse, a chained ValueError for the rest.
 
-About 500 lines in one file: the builders, the opcode scan, the loader and the post-pass check one another's
-assumptions, and a reader of a security boundary should see all of it at once.
+About 400 lines in one file: the builders, the loader and the post-pass check one another's assumptions, and
+a reader of a security boundary should see all of it at once.
 """
 
 from __future__ import annotations
@@ -29,7 +30,6 @@ import io
 import lzma
 import math
 import pickle
-import pickletools
 import sys
 import types
 import zlib
@@ -39,14 +39,15 @@ from typing import Any, BinaryIO, NoReturn
 
 import numpy as np
 
+from mojito import _core
+
 __all__ = ["MAX_DEPTH", "UnsafePickleError", "loads", "read_pickle_file"]
 
 MAX_DEPTH = 100  # containers within containers (an official metric cache: 10)
 _MAX_NDIM = 32  # numpy 1's limit
 _MAX_STR = 1 << 20  # characters of a 'U' element, bytes of an 'S' element
 _NUMERIC = frozenset("b1 i1 i2 i4 i8 u1 u2 u4 u8 f2 f4 f8 c8 c16".split())
-_LEAVES = frozenset((str, bytes, bytearray, int, float, complex, bool, type(None)))
-_BUSY = object()  # a stub being resolved; a slot without a value
+_ABSENT = object()  # an attribute a global did not have
 
 
 class UnsafePickleError(pickle.UnpicklingError, ValueError):
@@ -90,11 +91,6 @@ class _Stub:
 
     def __setstate__(self, state: Any) -> None:
         raise UnsafePickleError("BUILD state given to a numpy array or scalar that takes none")
-
-    def result(self, loader: _Loader, depth: int) -> Any:
-        if self.value is None:
-            raise UnsafePickleError("a numpy dtype or array never got its BUILD state")
-        return self.value
 
 
 class _DTypeStub(_Stub):
@@ -145,12 +141,10 @@ class _ArrayStub(_Stub):
         self.loader.charge(8 * count)  # a pointer per element
         self.objects = (tuple(data), shape, fortran)  # (a copy: later opcodes may change the list)
 
-    def result(self, loader: _Loader, depth: int) -> Any:
-        if self.objects is None:
-            return super().result(loader, depth)
-        objects, shape, fortran = self.objects
-        items = (v if type(v) in _LEAVES else loader.swap(v, depth + 1) for v in objects)  # in C order
-        flat = np.fromiter(items, dtype=object, count=len(objects))
+    def finish(self, items: list) -> np.ndarray:
+        """The object array, from its objects (in C order) with their stubs swapped: called by the swap."""
+        _, shape, fortran = self.objects  # type: ignore[misc]
+        flat = np.fromiter(items, dtype=object, count=len(items))
         self.value, self.objects = flat.reshape(shape).copy(order="F" if fortran else "C"), None
         return self.value
 
@@ -201,7 +195,6 @@ class _Loader:
         self.limit, self.left, self.max_depth = limit, limit, max_depth
         self.stubs: list[_Stub] = []  # those of dtypes, scalars and _frombuffer arrays
         self.arrays: list[_ArrayStub] = []  # those of _reconstruct arrays (which refer to others)
-        self.seen: dict[int, Any] = {}  # id of each object swapped -> its result
         self.layouts: dict[type, tuple[tuple[str, ...], bool]] = {}  # of the allowed classes
 
     def table(self, allowed: Mapping[tuple[str, str], Any]) -> dict[tuple[str, str], Any]:
@@ -218,11 +211,16 @@ class _Loader:
         return {**allowed, **own}
 
     def load(self, data: bytes, table: Mapping[tuple[str, str], Any]) -> Any:
+        """Runs the pickle, then swaps each stub in the result for its value. The swap (in C++) changes lists,
+        dicts and the slots and __dict__ of instances of the allowed classes in place, rebuilds tuples, makes
+        each object array of its objects swapped in turn, and refuses a stub without its state, an object
+        array that contains itself and containers nested deeper than `max_depth`. A stub anywhere else (a dict
+        key, a set, a tuple subclass, another object: numpy puts none there) stays, and its reference count
+        refuses it. The swap holds every object it visits until it ends, so no id is reused meanwhile."""
         unpickler = _Unpickler(io.BytesIO(data), table)
         result = unpickler.load()
         del unpickler  # its memo holds every object
-        result = result if type(result) in _LEAVES else self.swap(result, 0)
-        self.seen.clear()
+        result = _core.swap_stubs(result, _Stub, self.layouts, UnsafePickleError, self.max_depth)
         for i in range(len(self.arrays)):  # (indices: a loop variable would be one more reference)
             self.arrays[i].release()
         for stubs in (self.stubs, self.arrays):  # a stub referenced beyond its list sits where no swap reaches
@@ -288,129 +286,12 @@ class _Loader:
         data = buf.raw() if isinstance(buf, pickle.PickleBuffer) else buf
         return self.stub(_Stub(self.array(data, dt, shape, order == "F")))
 
-    def swap(self, obj: Any, depth: int) -> Any:
-        """`obj` (no leaf) with each stub in it swapped for its value: lists, dicts and instances of the allowed
-        classes (their slots and __dict__) in place, tuples rebuilt. A stub anywhere else (a dict key, a set, a
-        tuple subclass, another object: numpy puts none there) stays, and its reference count refuses it. Of
-        the objects visited only old tuples are freed meanwhile, and only new objects (never visited) can take
-        their ids."""
-        done = self.seen.get(id(obj))
-        if done is not None:
-            if done is _BUSY:
-                raise UnsafePickleError("an object array contains itself")
-            return done
-        if depth > self.max_depth:
-            raise UnsafePickleError(f"containers nest deeper than {self.max_depth} levels")
-        t = type(obj)
-        self.seen[id(obj)] = obj  # a cycle back to a tuple being rebuilt finds the old one (refused later)
-        if t is tuple:
-            items = list(obj)
-            if self.swap_values(items, enumerate(items), depth):
-                self.seen[id(obj)] = obj = tuple(items)
-            return obj
-        if isinstance(obj, _Stub):
-            self.seen[id(obj)] = _BUSY
-            self.seen[id(obj)] = obj = obj.result(self, depth)
-            return obj
-        if isinstance(obj, dict):
-            self.swap_values(obj, obj.items(), depth)
-        elif isinstance(obj, list):
-            self.swap_values(obj, enumerate(obj), depth)
-        layout = self.layouts.get(t)
-        if layout is not None:
-            for name in layout[0]:
-                v = getattr(obj, name, _BUSY)
-                if v is not _BUSY and type(v) not in _LEAVES and (w := self.swap(v, depth + 1)) is not v:
-                    setattr(obj, name, w)
-            if layout[1] and type(obj.__dict__) is dict:
-                self.swap_values(obj.__dict__, obj.__dict__.items(), depth)
-        return obj
-
-    def swap_values(self, target: Any, items: Any, depth: int) -> bool:
-        """Swaps the stubs among the (key, value) `items` of `target` in place; whether one was swapped."""
-        changed, leaves, depth = False, _LEAVES, depth + 1
-        for k, v in items:
-            t = type(v)
-            if t not in leaves:
-                w = v.value if t is _Stub and v.value is not None else self.swap(v, depth)
-                if w is not v:
-                    target[k], changed = w, True
-        return changed
-
 
 @functools.cache
 def _layout(t: type) -> tuple[tuple[str, ...], bool]:
     """The slots an allowed class really has (its member descriptors), and whether it has a __dict__."""
     slots = (n for c in t.__mro__ for n, d in vars(c).items() if type(d) is types.MemberDescriptorType)
     return tuple(slots), t.__dictoffset__ != 0
-
-
-@functools.cache
-def _opcodes() -> tuple[bytes, frozenset[int], dict[int, int], dict[int, str]]:
-    """From pickletools' table: the size (opcode + argument) of each opcode with a fixed-size argument, else 0;
-    the opcodes with a 1-byte length; the argument of the others (k > 0: a k-byte length, then data; -1 / -2:
-    one / two lines; -3 LONG_BINPUT, -4 PUT, -5 STOP); the names of the opcodes refused outright."""
-    fixed, special, refused = bytearray(256), {}, {}
-    lengths = {pickletools.TAKEN_FROM_ARGUMENT1: 1, pickletools.TAKEN_FROM_ARGUMENT4: 4,
-               pickletools.TAKEN_FROM_ARGUMENT4U: 4, pickletools.TAKEN_FROM_ARGUMENT8U: 8}  # fmt: skip
-    for op in pickletools.opcodes:
-        code, arg = ord(op.code), op.arg
-        if op.name in ("PERSID", "BINPERSID", "EXT1", "EXT2", "EXT4", "NEXT_BUFFER", "READONLY_BUFFER"):
-            refused[code] = op.name
-        elif op.name in ("LONG_BINPUT", "PUT", "STOP"):
-            special[code] = {"LONG_BINPUT": -3, "PUT": -4, "STOP": -5}[op.name]
-        elif arg is None or arg.n >= 0:
-            fixed[code] = 1 + (arg.n if arg else 0)
-        elif arg.n == pickletools.UP_TO_NEWLINE:
-            special[code] = -2 if arg.name == "stringnl_noescape_pair" else -1
-        else:
-            special[code] = lengths[arg.n]
-    return bytes(fixed), frozenset(c for c, k in special.items() if k == 1), special, refused
-
-
-def _scan(data: bytes) -> None:
-    """Walks the opcodes once, before the unpickler runs them: protocol 2 to 5, known opcodes, no out-of-band
-    buffer, persistent id or extension code, STOP last, no memo index beyond its own offset. (A Python loop
-    over every opcode, about a third of a metric cache's load: kept tight.)"""
-    if len(data) < 3 or data[0] != 0x80 or not 2 <= data[1] <= 5:
-        raise UnsafePickleError("not a pickle of protocol 2 to 5")
-    fixed, short, special, refused = _opcodes()
-    i = 2
-    try:
-        while True:  # (no bounds test: reading past the end raises IndexError, a truncated stream)
-            k = fixed[data[i]]
-            if k:
-                i += k
-                continue
-            op = data[i]
-            if op in short:
-                i += 2 + data[i + 1]
-                continue
-            kind = special.get(op)
-            if kind is None:
-                raise UnsafePickleError(f"opcode {refused[op]} refused" if op in refused else
-                                        f"invalid opcode {op:#04x} at byte {i}")  # fmt: skip
-            if kind > 0:
-                i += 1 + kind + int.from_bytes(data[i + 1 : i + 1 + kind], "little")
-            elif kind == -3:
-                if int.from_bytes(data[i + 1 : i + 5], "little") > i:
-                    raise UnsafePickleError(f"LONG_BINPUT at byte {i} names a memo index past its offset")
-                i += 5
-            elif kind == -5:
-                if i + 1 != len(data):
-                    raise UnsafePickleError(f"{len(data) - i - 1} bytes after the STOP opcode")
-                return
-            else:
-                end = data.find(b"\n", i + 1)
-                end = data.find(b"\n", end + 1) if kind == -2 and end > 0 else end
-                if end < 0:
-                    break
-                if kind == -4 and not (data[i + 1 : end].isdigit() and int(data[i + 1 : end]) <= i):
-                    raise UnsafePickleError(f"PUT at byte {i} names a memo index past its offset")
-                i = end + 1
-    except IndexError:
-        pass
-    raise UnsafePickleError("truncated (no STOP opcode)")
 
 
 def _attributes(g: Any) -> tuple:
@@ -424,7 +305,7 @@ def _restore(g: Any, attributes: tuple) -> None:
     for k in set(vars(g)) - set(names):
         delattr(g, k)
     for k, v in names.items():
-        if vars(g).get(k, _BUSY) is not v:
+        if vars(g).get(k, _ABSENT) is not v:
             setattr(g, k, v)
     if not isinstance(g, type):
         g.__defaults__, g.__kwdefaults__ = last
@@ -451,7 +332,9 @@ def loads(data: bytes, *, allowed: Mapping[tuple[str, str], Any], what: str, max
     try:
         if len(data) > max_bytes:
             raise UnsafePickleError(f"{len(data)} bytes, more than the {max_bytes} allowed")
-        _scan(data)
+        problem = _core.scan_pickle(data if type(data) is bytes else bytes(data))
+        if problem is not None:
+            raise UnsafePickleError(problem)
         result = loader.load(data, table)
         changed = [g.__qualname__ for g, attributes in before if _attributes(g) != attributes]
         if changed:
@@ -464,7 +347,6 @@ def loads(data: bytes, *, allowed: Mapping[tuple[str, str], Any], what: str, max
     finally:
         loader.stubs.clear()
         loader.arrays.clear()
-        loader.seen.clear()
         for g, attributes in before:
             if _attributes(g) != attributes:
                 _restore(g, attributes)
