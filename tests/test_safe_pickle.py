@@ -689,7 +689,19 @@ def test_the_scan_takes_bytes_only() -> None:
     assert _load(bytearray(_pickle(_p(1)))) == 1  # (loads copies other buffers into bytes first)
 
 
-# -- the loader's own code paths, each in its own process ---------------------------------------------------
+# -- numpy scalars are returned as they are: numpy's BUILD on them is a no-op -------------------------------
+
+
+def test_numpy_ignores_a_build_state_given_to_a_scalar() -> None:
+    """`numpy.generic.__setstate__` ignores its argument (numpy/_core/src/multiarray/scalartypes.c.src,
+    gentype_setstate): the loader returns numpy scalars themselves, so a BUILD aimed at one must stay a no-op."""
+    for d in DTYPES:
+        dt = np.dtype(d)
+        s = dt.type("ab" if dt.kind in "US" else 7)
+        before = s.tobytes()
+        for state in (None, (1, (10**6,), dt, False, b""), {"x": 1}, (3, "|", None, None, None, 8, 8, 0)):
+            assert s.__setstate__(state) is None
+        assert type(s).__setstate__ is np.generic.__setstate__ and s.tobytes() == before
 
 
 def _in_itself() -> np.ndarray:
@@ -700,8 +712,10 @@ def _in_itself() -> np.ndarray:
 
 _SCALAR = _global("numpy.core.multiarray", "scalar") + b"(" + F8 + _p(struct.pack("<d", 2.5)) + b"tR"
 
+# The cases of this loader's own code paths (the scan, the swap, the scalars), each in its own process
 HOSTILE = {
-    "scalar_build": (_pickle(_SCALAR, _p((1, (10**6,), b"x" * 8, False, [1])), b"b"), b"takes none"),
+    "scalar_build": (_pickle(_SCALAR, _p((1, (10**6,), b"x" * 8, False, [1])), b"b"), b"loaded"),
+    "scalar_build_dict": (_pickle(_SCALAR, _p({"real": 1}), b"b"), b"loaded"),
     "frombuffer_build": (_pickle(_frombuffer(b"\0" * 8, F8, (1,)), _array_state((10**6,), OBJ, _p([1])), b"b"),
                          b"takes none"),  # fmt: skip
     "second_build": (_pickle(_reconstruct(_array_state((1,), OBJ, _p([1]))), _array_state((10**6,), OBJ, _p([1])),
@@ -727,3 +741,9 @@ def test_hostile_cases_of_the_scan_swap_and_scalars_in_a_limited_process(name: s
     proc = _child(data, *mode)
     assert proc.returncode == 0 and expected in proc.stdout, (proc.returncode, proc.stdout, proc.stderr[-2000:])
     assert b"MemoryError" not in proc.stdout
+
+
+def test_a_build_on_a_scalar_leaves_it_as_it_was() -> None:
+    assert _load(HOSTILE["scalar_build"][0]) == np.float64(2.5)
+    value = _load(_pickle(b"]", _SCALAR, b"a", F8, b"a"))
+    _same(value, [np.float64(2.5), np.dtype("f8")])

@@ -266,7 +266,9 @@ class _Loader:
         self.arrays.append(stub)
         return stub
 
-    def scalar(self, dtype: Any, *args: Any) -> _Stub:  # (inlined checks: a cache holds a thousand scalars)
+    def scalar(self, dtype: Any, *args: Any) -> np.generic:  # (inlined checks: a cache holds a thousand)
+        """`scalar(dtype, bytes)`: the numpy scalar itself, no stub. A BUILD aimed at it reaches
+        `numpy.generic.__setstate__`, which ignores its argument (a test holds numpy to that)."""
         dt = dtype.value if type(dtype) is _DTypeStub else _built_dtype(dtype)
         if dt is None or dt.hasobject or len(args) != 1 or type(args[0]) is not bytes or len(args[0]) != dt.itemsize:
             dt = _built_dtype(dtype)
@@ -274,9 +276,7 @@ class _Loader:
         self.left -= dt.itemsize
         if self.left < 0:
             self.charge(0)
-        stub = _Stub(np.frombuffer(args[0], dt)[0])
-        self.stubs.append(stub)
-        return stub
+        return np.frombuffer(args[0], dt)[0]
 
     def frombuffer(self, buf: Any, dtype: Any, shape: Any, order: Any) -> _Stub:
         """numpy's array under protocol 5: `_frombuffer(buffer, dtype, shape, order)`, the buffer in-band."""
