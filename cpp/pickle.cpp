@@ -48,7 +48,10 @@ class StubSwap {
       : stub_(reinterpret_cast<PyTypeObject*>(stub.ptr())),
         layouts_(std::move(layouts)),
         error_(error),
-        max_depth_(max_depth) {}
+        max_depth_(max_depth) {
+    seen_.reserve(4096);  // (a metric cache: some 2,000 objects)
+    visited_.reserve(4096);
+  }
 
   py::object run(py::handle root) { return is_leaf(root.ptr()) ? py::reinterpret_borrow<py::object>(root) : swap(root, 0); }
 

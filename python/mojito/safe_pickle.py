@@ -28,7 +28,6 @@ import gc
 import gzip
 import io
 import lzma
-import math
 import pickle
 import sys
 import types
@@ -112,13 +111,13 @@ class _DTypeStub(_Stub):
 
 
 class _ArrayStub(_Stub):
-    """`_reconstruct(ndarray, ...)` + BUILD `(1, shape, dtype, fortran, data)`: a numeric array is built at BUILD,
-    an object array once the load is over (its objects may be stubs)."""
+    """`_reconstruct(ndarray, ...)` + BUILD `(1, shape, dtype, fortran, data)`: a numeric or empty object array
+    is built at BUILD, any other object array once the load is over (its objects may be stubs)."""
 
     __slots__ = ("loader", "objects")
 
     def __init__(self, loader: _Loader) -> None:
-        super().__init__()
+        self.value = None
         self.loader: _Loader | None = loader
         self.objects: tuple | None = None  # (objects, shape, fortran)
 
@@ -139,7 +138,10 @@ class _ArrayStub(_Stub):
             raise UnsafePickleError(f"an object array state does not hold one object per element (shape "
                                     f"{_show(shape)}, {_show(data)})")  # fmt: skip
         self.loader.charge(8 * count)  # a pointer per element
-        self.objects = (tuple(data), shape, fortran)  # (a copy: later opcodes may change the list)
+        if count:
+            self.objects = (tuple(data), shape, fortran)  # (a copy: later opcodes may change the list)
+        else:  # (as a v2 cache's 80 are)
+            self.value = np.empty(shape, dtype=object, order="F" if fortran else "C")
 
     def finish(self, items: list) -> np.ndarray:
         """The object array, from its objects (in C order) with their stubs swapped: called by the swap."""
@@ -236,11 +238,17 @@ class _Loader:
             raise UnsafePickleError(f"its numpy arrays would hold more than {self.limit} bytes")
 
     def count(self, shape: Any) -> int:
-        if not (type(shape) is tuple and len(shape) <= _MAX_NDIM
-                and all(type(n) is int and 0 <= n <= self.limit for n in shape)):  # fmt: skip
-            raise UnsafePickleError(f"numpy array shape {_show(shape)} is not a tuple of at most {_MAX_NDIM} "
-                                    f"sizes in 0..{self.limit}")  # fmt: skip
-        return math.prod(shape)
+        """The elements of an array of `shape`, a tuple of at most _MAX_NDIM sizes in 0..limit."""
+        if type(shape) is tuple and len(shape) <= _MAX_NDIM:
+            count, limit = 1, self.limit
+            for n in shape:  # (a loop: quicker than all() over a generator for a cache's 1-d shapes)
+                if type(n) is not int or not 0 <= n <= limit:
+                    break
+                count *= n
+            else:
+                return count
+        raise UnsafePickleError(f"numpy array shape {_show(shape)} is not a tuple of at most {_MAX_NDIM} sizes "
+                                f"in 0..{self.limit}")  # fmt: skip
 
     def array(self, data: Any, dt: np.dtype, shape: Any, fortran: bool) -> np.ndarray:
         count = self.count(shape)
@@ -276,7 +284,7 @@ class _Loader:
         self.left -= dt.itemsize
         if self.left < 0:
             self.charge(0)
-        return np.frombuffer(args[0], dt)[0]
+        return np.ndarray((), dt, args[0])[()]
 
     def frombuffer(self, buf: Any, dtype: Any, shape: Any, order: Any) -> _Stub:
         """numpy's array under protocol 5: `_frombuffer(buffer, dtype, shape, order)`, the buffer in-band."""
