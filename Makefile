@@ -46,7 +46,7 @@ install: venv
 # targets' own -O3. GCC leaves float-cast-overflow out of -fsanitize=undefined: it is named here.
 ASAN_DIR   := build/asan
 ASAN_SAN   := address,undefined,float-cast-overflow
-ASAN_TESTS ?= tests/lidar tests/scoring tests/cli/test_cli_tokenize.py tests/test_fuzz.py
+ASAN_TESTS ?= tests/lidar tests/scoring tests/cli/test_cli_tokenize.py tests/test_safe_pickle.py tests/test_fuzz.py
 ASAN_ENV    = LD_PRELOAD="$$(g++ -print-file-name=libasan.so) $$(g++ -print-file-name=libubsan.so)" \
 	ASAN_OPTIONS=detect_leaks=0:max_allocation_size_mb=3072 UBSAN_OPTIONS=print_stacktrace=1 \
 	PYTHONPATH=$(abspath $(ASAN_DIR)/pkg)

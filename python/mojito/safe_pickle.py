@@ -7,9 +7,11 @@ from the stream (an object dtype over 8 stream bytes makes numpy read a `PyObjec
 pickle globals (numpy 1 `numpy.core.*` and numpy 2 `numpy._core.*` paths, `numpy.dtype`, `numpy.ndarray`) map
 to this module's builders, which check the state from primitives (a dtype from a closed set of descr strings,
 the shape, the byte count, the order) and build each array with `np.frombuffer(...).reshape(...).copy()`.
-While the pickle runs it holds inert stubs only, so no BUILD opcode reaches a numpy `__setstate__`; then one
-pass over the result swaps each stub for its array, scalar or dtype and refuses one that never got its state.
-The opcode scan and that pass run in C++ (`mojito._core.scan_pickle`, `swap_stubs`); their rules are here.
+While the pickle runs it holds inert stubs for dtypes and arrays, and numpy scalars themselves (whose
+`__setstate__`, numpy.generic's, ignores any state: a test holds numpy to that), so no BUILD opcode reaches a
+numpy `__setstate__` that reads its state; then one pass over the result swaps each stub for its array or
+dtype and refuses one that never got its state. The opcode scan and that pass run in C++
+(`mojito._core.scan_pickle`, `swap_stubs`); their rules are stated here.
 
 Bounds, checked before what they guard is allocated: the input (and decompressed) size, the bytes of all
 arrays one load builds, the nesting depth, the memo indices (CPython's C unpickler, before gh-115952,
