@@ -216,8 +216,9 @@ REPRODUCERS = {
 }
 
 _CHILD = """
-import resource, sys, time
-resource.setrlimit(resource.RLIMIT_AS, (3 << 30, 3 << 30))
+import os, resource, sys, time
+if "libasan" not in os.environ.get("LD_PRELOAD", ""):  # (ASan's shadow needs terabytes of address space;
+    resource.setrlimit(resource.RLIMIT_AS, (3 << 30, 3 << 30))  # its max_allocation_size_mb bounds it there)
 import pickle
 from mojito.safe_pickle import loads, read_pickle_file
 data = sys.stdin.buffer.read()
@@ -541,8 +542,9 @@ def test_official_caches_load_with_real_arrays_and_give_their_scenes(shared: Pat
 
 
 _FLIPS = """
-import json, lzma, random, resource, sys, types
-resource.setrlimit(resource.RLIMIT_AS, (3 << 30, 3 << 30))
+import json, lzma, os, random, resource, sys, types
+if "libasan" not in os.environ.get("LD_PRELOAD", ""):
+    resource.setrlimit(resource.RLIMIT_AS, (3 << 30, 3 << 30))
 from mojito.scoring.metric_cache.unpickle import cache_globals
 from mojito.safe_pickle import loads, read_pickle_file
 allowed = cache_globals()
