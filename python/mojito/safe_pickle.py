@@ -342,7 +342,8 @@ def loads(data: bytes, *, allowed: Mapping[tuple[str, str], Any], what: str, max
     try:
         if len(data) > max_bytes:
             raise UnsafePickleError(f"{len(data)} bytes, more than the {max_bytes} allowed")
-        problem = _core.scan_pickle(data if type(data) is bytes else bytes(data))
+        data = data if type(data) is bytes else bytes(data)  # (one immutable buffer, scanned and then run)
+        problem = _core.scan_pickle(data)
         if problem is not None:
             raise UnsafePickleError(problem)
         result = loader.load(data, table)
