@@ -421,6 +421,52 @@ def test_vpsde_schedule_and_reference_time_grid():
     assert sde.lam(grid).tolist() == pytest.approx([-5.025, -0.234, 4.558], abs=2e-3)
 
 
+def test_training_times_uniform_in_t_or_in_log_snr():
+    cfg = MojitoConfig(**MICRO)
+    u = torch.linspace(0, 1, 10001)[:-1]
+    torch.testing.assert_close(Mojito(cfg).training_times(u), cfg.t_min + (1 - cfg.t_min) * u)
+    model = Mojito(cfg.replace(time_sampling="log_snr"))
+    t = model.training_times(u).double()
+    assert t.min() >= cfg.t_min and t.max() <= 1 and bool((t.diff() < 0).all())  # lambda falls as t rises
+    lam = model.sde.lam(t).numpy()
+    lo, hi = float(model.sde.lam(torch.tensor(1.0, dtype=torch.float64))), float(model.sde.lam(torch.tensor(cfg.t_min, dtype=torch.float64)))
+    np.testing.assert_allclose(lam, lo + (hi - lo) * u.double().numpy(), atol=1e-4)  # uniform in lambda
+    # a quarter of the draws where x_t is informative (t < 0.03), against 3 % of uniform ones
+    assert 0.2 < float((t < 0.03).double().mean()) < 0.3
+    with pytest.raises(ValueError, match="time_sampling"):
+        MojitoConfig(**MICRO, time_sampling="cosine")
+
+
+def test_preconditioning_is_the_posterior_of_a_gaussian_and_copies_x_t_at_small_t():
+    """With sigma_data, c_skip x_t is E[x0 | x_t] and c_out the posterior std for x0 ~ N(0, sigma_data^2):
+    checked by least squares on samples (numpy), and an untrained network (zero final layer) returns x_t
+    itself at small t; with sigma_data 0 the output is the network's alone."""
+    sd = 0.5
+    model = Mojito(MojitoConfig(**MICRO, sigma_data=sd))
+    rng = np.random.default_rng(0)
+    x0 = rng.normal(0, sd, 200_000)
+    eps = rng.normal(size=x0.size)
+    for t in (0.01, 0.1, 0.3, 0.6, 1.0):
+        tt = torch.tensor([t])
+        a, s = float(model.sde.alpha(tt)), float(model.sde.sigma(tt))
+        xt = a * x0 + s * eps
+        slope = float(xt @ x0 / (xt @ xt))  # least-squares fit x0 ~ slope * x_t
+        skip, out, scale_in = (float(c) for c in model.preconditioning(tt))
+        assert skip == pytest.approx(slope, rel=0.02, abs=5e-3)  # (standard error 1e-3)
+        assert out == pytest.approx(float(np.std(x0 - slope * xt)), rel=0.02)
+        assert scale_in == pytest.approx(1 / float(np.std(xt)), rel=0.02)
+    ctx = model.encode(example_batch(model.config, 2, gen(0)))
+    x_t, _ = noisy(2)
+    small = torch.full((2,), model.config.t_min)
+    with torch.no_grad():
+        torch.testing.assert_close(model.denoise(ctx, x_t, small), x_t, atol=2e-3, rtol=0)
+        plain = Mojito(MojitoConfig(**MICRO))
+        assert plain.preconditioning(small) == (0.0, 1.0, 1.0)
+        assert bool((plain.denoise(plain.encode(example_batch(plain.config, 2, gen(0))), x_t, small) == 0).all())
+    with pytest.raises(ValueError, match="sigma_data"):
+        MojitoConfig(**MICRO, sigma_data=-1.0)
+
+
 def test_dpm_solver_counts_evaluations_and_recovers_a_known_x0():
     sde = VPSDE()
     target = torch.tensor([[0.3, -0.2, 0.1]]).expand(2, 8, 3)

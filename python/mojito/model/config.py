@@ -7,6 +7,7 @@ from dataclasses import dataclass, field
 
 MODALITIES = (("camera", "lidar"), ("camera",))
 FREEZE_POLICIES = ("none", "reference", "backbones")
+TIME_SAMPLING = ("uniform", "log_snr")
 
 # Trajectory normalisation ranges of the authors' planner (docs/model.md §8.1): x in [-1.2, 55.7] m,
 # y in [-20, 26] m, heading in [-2, 1.9] rad are mapped linearly to [-1, 1].
@@ -84,7 +85,19 @@ class MojitoConfig:
     # diffusion
     beta_min: float = 0.1
     beta_max: float = 20.0
-    t_min: float = 1e-3  # training times ~ U(t_min, 1); the sampler ends at t_min
+    t_min: float = 1e-3  # training times lie in [t_min, 1]; the sampler ends at t_min
+    # How training draws t: "uniform" in t (the reference), or "log_snr": uniform in the half-log-SNR lambda
+    # between lambda(1) and lambda(t_min), the spacing of DPM-Solver++'s own time grid. Under the linear VP
+    # schedule, x_t tells anything about a trajectory (noise below a few metres) only for t below about 0.03:
+    # 3 % of uniform draws, a quarter of log-SNR ones; with too few, the denoiser learns to ignore x_t and
+    # every sample of a scene is the same mean plan.
+    time_sampling: str = "uniform"
+    # Output parameterisation: 0 (the reference) makes the network's output the x0 prediction itself, so that
+    # reading x_t must be learnt, and a planner trained briefly ignores it (every sample of a scene is then the
+    # same plan); > 0 is the data's standard deviation of EDM's preconditioning (Karras et al. 2022, sigma_data
+    # 0.5 for data scaled to [-1, 1]): x0 = c_skip(t) x_t + c_out(t) F(c_in(t) x_t), so that x_t reaches the
+    # prediction by construction where it says more than the condition (Mojito.preconditioning).
+    sigma_data: float = 0.0
     time_scale: float = 1000.0  # t is multiplied by this before the sinusoid (reference 1.0, see README)
     loss_type: str = "l1"  # "l1" (reference) or "l2"
     last_waypoint_weight: float = 10.0
@@ -108,6 +121,9 @@ class MojitoConfig:
         need(self.lidar_tokenizer in ("pillar", "fps_knn"), f"unknown lidar_tokenizer {self.lidar_tokenizer!r}")
         need(self.joint_attention in ("self", "cross"), f"unknown joint_attention {self.joint_attention!r}")
         need(self.freeze in FREEZE_POLICIES, f"freeze must be one of {FREEZE_POLICIES}, got {self.freeze!r}")
+        need(self.time_sampling in TIME_SAMPLING, f"time_sampling must be one of {TIME_SAMPLING}, got "
+             f"{self.time_sampling!r}")
+        need(self.sigma_data >= 0, f"sigma_data must be >= 0, got {self.sigma_data}")
         need(self.loss_type in ("l1", "l2"), f"loss_type must be 'l1' or 'l2', got {self.loss_type!r}")
         need(min(self.num_pillars, self.points_per_pillar, self.point_features) >= 1, "LiDAR sizes must be >= 1")
         need(len(self.traj_range) == 3 and all(lo < hi for lo, hi in self.traj_range), "traj_range: 3 (lo, hi)")

@@ -268,8 +268,9 @@ class Mojito(nn.Module):
         """Predict the normalised x0 (B, 8, 3) from x_t (B, 8, 3) at times t (B,), given `encode`'s context.
         With a `sensors_out` list (full pass only), the last layer's sensor tokens (B, T_sens, C) are appended
         to it (the auxiliary BEV head reads them)."""
+        skip, scale_out, scale_in = self.preconditioning(t)
         cond = ctx.status + self.t_embed(t)  # (B, C)
-        act = self.traj_proj(x_t.to(self.traj_proj.weight.dtype))  # (B, 8, C)
+        act = self.traj_proj((scale_in * x_t).to(self.traj_proj.weight.dtype))  # (B, 8, C)
         if self.config.waypoint_pos_embed:
             act = act + self.traj_pos_embed
         action_mask = None if ctx.key_valid is None else ctx.key_valid[:, None, None, :]  # (B, 1, 1, T)
@@ -278,7 +279,7 @@ class Mojito(nn.Module):
                 act = layer.action(act, cond)
                 act = layer.joint.forward_action(act, k, v, action_mask)
                 act = layer.action.ffn(act)
-            return self.final(act, cond)
+            return skip * x_t + scale_out * self.final(act, cond)
         full_mask = self._joint_mask(ctx.key_valid, x_t.device)
         rope, lidar_mask = ctx.rope, self._lidar_mask(ctx)
         img, lid = ctx.image, ctx.lidar
@@ -295,7 +296,19 @@ class Mojito(nn.Module):
             act = layer.action.ffn(act)
         if sensors_out is not None:
             sensors_out.append(img if lid is None else torch.cat([img, lid], dim=1))
-        return self.final(act, cond)
+        return skip * x_t + scale_out * self.final(act, cond)
+
+    def preconditioning(self, t: Tensor) -> tuple[Tensor | float, Tensor | float, Tensor | float]:
+        """(c_skip, c_out, c_in) of x0 = c_skip x_t + c_out F(c_in x_t, t), each (B, 1, 1) or 1.0: with
+        `config.sigma_data` > 0, Karras et al.'s (EDM) choice carried over to x_t = alpha x0 + sigma eps
+        (the least-squares linear estimate of x0 from x_t as the skip, unit-variance input and target for
+        F); with 0 the network's output is the x0 prediction itself (c_skip = 0, c_out = c_in = 1)."""
+        sd = self.config.sigma_data
+        if sd == 0:
+            return 0.0, 1.0, 1.0
+        a, s = self.sde.alpha(t.float())[:, None, None], self.sde.sigma(t.float())[:, None, None]
+        var = (a * sd) ** 2 + s**2  # of x_t
+        return a * sd**2 / var, s * sd / var.sqrt(), 1 / var.sqrt()
 
     def forward(self, batch: dict[str, Tensor], x_t: Tensor, t: Tensor) -> Tensor:
         """x0 prediction for a noisy normalised trajectory x_t (B, 8, 3) at times t (B,): (B, 8, 3).
@@ -341,7 +354,7 @@ class Mojito(nn.Module):
     def loss(self, batch: dict[str, Tensor], generator: torch.Generator | None = None) -> dict[str, Tensor]:
         """Diffusion training loss of one batch (the reference recipe).
 
-        t ~ U(t_min, 1) per scene, x_t = clamp(alpha x0 + sigma eps, -1, 1) on the normalised target, the
+        t in [t_min, 1] per scene (`training_times`), x_t = clamp(alpha x0 + sigma eps, -1, 1) on the normalised target, the
         network predicts x0 (in training mode without the sensors for a `sensor_dropout` fraction of scenes,
         under the "unknown" command for a `command_dropout` fraction: `withhold_commands`, and with a
         `mirror_augment` fraction of scenes mirrored left-right: `mirror_scenes`);
@@ -354,7 +367,7 @@ class Mojito(nn.Module):
         batch = validate_batch(self.config, batch, need_target=True)
         target = batch["target"]
         B, dev = target.shape[0], target.device
-        t = self.config.t_min + (1 - self.config.t_min) * _rand((B,), generator, dev, target.dtype)
+        t = self.training_times(_rand((B,), generator, dev, target.dtype))
         eps = _randn(target.shape, generator, dev, target.dtype)
         drop = None
         if self.training and self.config.sensor_dropout > 0:
@@ -380,6 +393,15 @@ class Mojito(nn.Module):
             out["loss"] = out["loss"] + self.config.bev_weight * bev
             out["bev"] = bev.detach()
         return out
+
+    def training_times(self, u: Tensor) -> Tensor:
+        """Training times in [t_min, 1] from uniform draws u in [0, 1) (`config.time_sampling`)."""
+        t_min = self.config.t_min
+        if self.config.time_sampling == "uniform":
+            return t_min + (1 - t_min) * u
+        ends = self.sde.lam(torch.tensor([1.0, t_min], dtype=torch.float64))
+        lam = ends[0] + (ends[1] - ends[0]) * u.double()
+        return self.sde.t_of_lam(lam).clamp(t_min, 1.0).to(u.dtype)
 
     def bev_loss(self, sensor_tokens: Tensor, batch: dict[str, Tensor]) -> Tensor:
         """Mean BCE of the BEV head's logits against batch["bev"] over the scenes with a raster (0 if none).
