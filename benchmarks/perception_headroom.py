@@ -1,4 +1,4 @@
-"""How many PDMS points can perception add on a world? Privileged ego-status MLPs, and a camera probe.
+"""How many PDMS points can perception add on a world? Privileged ego-status MLPs, and sensor probes.
 
     python benchmarks/perception_headroom.py --train-world runs/demo/world --test-world runs/demo/world [--probe]
 
@@ -9,9 +9,10 @@ lanes beside it, the nearest red light. Every variant is scored with `mojito.eva
 navtest-style scenes (constant velocity PDMS < 0.8). A fact's gain over the plain MLP is what a planner of
 this kind gains from perceiving that fact perfectly, on that much training data.
 
-Probe part (--probe): can the camera strip tell where the route goes? A small CNN regresses the route points
-10-40 m ahead from the image and the status; its held-out error is compared with an MLP on the status
-alone. Error below the status-only one means the camera's road cue transfers to unseen logs.
+Probe part (--probe): can the camera strip, or the LiDAR pillars, tell where the route goes? A small CNN (or a
+PointNet over the pillars) regresses the route points 10-40 m ahead from that sensor and the status; its
+held-out error is compared with an MLP on the status alone. Error below the status-only one means the
+sensor's road cue transfers to unseen logs.
 """
 
 from __future__ import annotations
@@ -156,41 +157,58 @@ def oracle(train: list[EvalScene], test: list[EvalScene], hard: list[int], varia
 
 
 class RouteProbe(nn.Module):
-    """Route points from the camera strip (4 stride-2 conv layers) and the status, or from the status alone."""
+    """Route points from the status and one sensor: the camera strip (4 stride-2 conv layers), the LiDAR
+    pillars (a PointNet per pillar, max-pooled over the real ones), or none."""
 
-    def __init__(self, image_size: tuple[int, int] | None, outputs: int) -> None:
+    def __init__(self, sensor: str, image_size: tuple[int, int], outputs: int) -> None:
         super().__init__()
         ch = (3, 24, 48, 64, 96)
-        self.cnn = None if image_size is None else nn.Sequential(*[
-            m for i in range(4) for m in (nn.Conv2d(ch[i], ch[i + 1], 3, 2, 1), nn.BatchNorm2d(ch[i + 1]), nn.ReLU())])
-        feat = 0 if image_size is None else ch[-1] * (image_size[0] // 16) * (image_size[1] // 16)
+        self.sensor, feat = sensor, 0
+        if sensor == "camera":
+            self.cnn = nn.Sequential(*[m for i in range(4) for m in
+                                       (nn.Conv2d(ch[i], ch[i + 1], 3, 2, 1), nn.BatchNorm2d(ch[i + 1]), nn.ReLU())])
+            feat = ch[-1] * (image_size[0] // 16) * (image_size[1] // 16)
+        elif sensor == "lidar":
+            self.points = nn.Sequential(nn.Linear(3, 64), nn.ReLU(), nn.Linear(64, 128))
+            self.pillars = nn.Sequential(nn.Linear(128 + 3, 256), nn.ReLU(), nn.Linear(256, 256))
+            feat = 256
         self.head = nn.Sequential(nn.Linear(8 + feat, 256), nn.ReLU(), nn.Linear(256, outputs))
 
-    def forward(self, image: torch.Tensor, status: torch.Tensor) -> torch.Tensor:
-        x = status if self.cnn is None else torch.cat([status, self.cnn(image).flatten(1)], dim=1)
-        return self.head(x)
+    def forward(self, image, points, centers, mask, status: torch.Tensor) -> torch.Tensor:
+        if self.sensor == "camera":
+            status = torch.cat([status, self.cnn(image).flatten(1)], dim=1)
+        elif self.sensor == "lidar":  # (B, K, N, 3) points and (B, K, 3) centres in metres, scaled to tens of m
+            pillar = self.points(points / 10).amax(dim=2)
+            pillar = self.pillars(torch.cat([pillar, centers / 30], dim=-1))
+            pillar = pillar.masked_fill(~mask[..., None], float("-inf")).amax(dim=1)
+            status = torch.cat([status, torch.nan_to_num(pillar, neginf=0.0)], dim=1)
+        return self.head(status)
 
 
 def probe(train: list[EvalScene], test: list[EvalScene], image_size: tuple[int, int], seed: int) -> None:
-    """Held-out |error| (m) of the route points, status alone against camera + status."""
+    """Held-out |error| (m) of the route points: status alone, camera + status, LiDAR + status."""
     def tensors(scenes):
-        return (torch.stack([s.features["image"] for s in scenes]).float(),
-                torch.stack([s.features["status"] for s in scenes]).float(),
+        def stack(key):
+            return torch.stack([s.features[key] for s in scenes])
+        return (stack("image").float(), stack("lidar_points").float(), stack("lidar_centers").float(),
+                stack("lidar_mask").bool(), stack("status").float(),
                 torch.from_numpy(np.stack([route_points(s.scene, PROBE_DISTANCES) for s in scenes])).flatten(1))
     train_t, test_t = tensors(train), tensors(test)
     schedule = Schedule(batch_size=32)
     print(f"\n| probe input | {' | '.join(f'lateral error at {d} m' for d in PROBE_DISTANCES)} | "
           f"longitudinal error at {PROBE_DISTANCES[-1]} m | train lateral error at {PROBE_DISTANCES[-1]} m |")
     print("|---" * (len(PROBE_DISTANCES) + 3) + "|")
-    for name, size in (("status", None), ("camera + status", image_size)):
+    for sensor in ("none", "camera", "lidar"):
         torch.manual_seed(seed)
-        model = schedule.train(RouteProbe(size, 2 * len(PROBE_DISTANCES)), train_t[:2], train_t[2], seed)
+        model = schedule.train(RouteProbe(sensor, image_size, 2 * len(PROBE_DISTANCES)), train_t[:-1], train_t[-1],
+                               seed)
         with torch.no_grad():
             def err(t):
-                pred = torch.cat([model(t[0][i:i + 64], t[1][i:i + 64]) for i in range(0, len(t[0]), 64)])
-                return (pred - t[2]).abs().view(len(t[0]), -1, 2).mean(0)  # (points, xy)
+                pred = torch.cat([model(*(x[i:i + 64] for x in t[:-1])) for i in range(0, len(t[0]), 64)])
+                return (pred - t[-1]).abs().view(len(t[0]), -1, 2).mean(0)  # (points, xy)
             e, e_train = err(test_t), err(train_t)
         lateral = " | ".join(f"{v:.2f}" for v in e[:, 1].tolist())
+        name = "status" if sensor == "none" else f"{sensor} + status"
         print(f"| {name} | {lateral} | {e[-1, 0]:.2f} | {e_train[-1, 1]:.2f} |", flush=True)
 
 
@@ -202,7 +220,7 @@ def main() -> None:
                                                      "route+lead+light"],
                    help="'+'-joined facts ('' = status only): " + "; ".join(f"{k}: {v}" for k, v in FACTS.items()))
     p.add_argument("--seeds", type=int, nargs="+", default=[0, 1])
-    p.add_argument("--probe", action="store_true", help="also run the camera probe (a few minutes on a CPU)")
+    p.add_argument("--probe", action="store_true", help="also run the camera and LiDAR probes (minutes on a CPU)")
     p.add_argument("--threads", type=int, default=1)
     a = p.parse_args()
     torch.set_num_threads(a.threads)
