@@ -344,6 +344,67 @@ def test_malformed_numpy_state_and_streams_are_refused(data: bytes, match: str) 
         _load(data)
 
 
+def _scalar(dtype_ops: bytes, data: bytes) -> bytes:
+    return _global("numpy.core.multiarray", "scalar") + b"(" + dtype_ops + _p(data) + b"tR"
+
+
+_F4 = _dtype_ops("f4", (3, "<", None, None, None, -1, -1, 0))
+
+
+@pytest.mark.parametrize("protocol", PROTOCOLS)
+def test_scalars_of_one_memoised_dtype_are_bit_identical(protocol: int) -> None:
+    """Hundreds of scalars sharing one pickled dtype (the struct-unpacked path of each integer and float dtype,
+    NaN payloads, infinities, signed zeros and subnormals through numpy's) are numpy's own, bit for bit."""
+    rng = np.random.default_rng(7)
+    special = [0.0, -0.0, np.inf, -np.inf, np.nan, 5e-324, 1e-45, 6e-8]
+    for key in P._UNPACK:
+        dt = np.dtype(key)
+        raw = [rng.bytes(dt.itemsize) for _ in range(300)]
+        if dt.kind == "f":
+            raw += [np.array(v).astype(dt).tobytes() for v in special] + [b"\x01" + b"\x00" * (dt.itemsize - 2) + b"\x7f",
+                                                                      b"\xff" * dt.itemsize]  # fmt: skip
+        value = [np.frombuffer(b, dt)[0] for b in raw]
+        data = pickle.dumps(value, protocol=protocol)
+        assert data.count(b"dtype") == 1  # one dtype object, memoised
+        _same(_load(data), pickle.loads(data))
+
+
+@pytest.mark.parametrize("data,match", [
+    (_pickle(_scalar(_F4, b"A" * 8)), "not 4 bytes"),
+    (_pickle(_scalar(F8, b"A" * 9)), "not 8 bytes"),
+    (_pickle(F8, b"q\x64", _scalar(b"h\x64", b"A" * 8), b"0", _scalar(b"h\x64", b"A" * 7)), "not 8 bytes"),
+    (_pickle(F8, b"q\x64", _scalar(b"h\x64", b"A" * 8), b"0", _global("numpy.core.multiarray", "scalar"), b"(h\x64",
+             _bytearray(b"A" * 8), b"tR"), "not 8 bytes"),  # a bytearray, not bytes
+    (_pickle(_global("numpy.core.multiarray", "scalar"), b"(", F8, b"tR"), "not 8 bytes"),
+    (_pickle(_global("numpy.core.multiarray", "scalar"), b"(", F8, _p(b"A" * 8), _p(1), b"tR"), "not 8 bytes"),
+    (_pickle(_scalar(_global("numpy", "dtype") + _p(("f8", False, True)) + b"R", b"A" * 8)), "BUILD state"),
+    (_pickle(_global("numpy", "dtype"), _p(("f8", False, True)), b"Rq\x64", _scalar(b"h\x64", b"A" * 8), b"0h\x64",
+             _p((3, "<", None, None, None, -1, -1, 0)), b"b"), "BUILD state"),  # its BUILD after the scalar
+    (_pickle(F8, b"q\x64", _scalar(b"h\x64", b"A" * 8), b"0h\x64", _p((3, "<", None, None, None, -1, -1, 0)), b"b"),
+     "BUILD state twice"),  # a used dtype cannot change
+    (_pickle(_scalar(OBJ, b"A" * 8)), "scalar of dtype object"),
+    (_pickle(_frombuffer(b"\0" * 8, _global("numpy", "dtype") + _p(("f8", False, True)) + b"R", (1,))),
+     "BUILD state"),
+    (_pickle(_frombuffer(b"\0" * 8, F8, (True,))), "shape"),
+    (_pickle(_frombuffer(b"\0" * 8, F8, (-1,))), "shape"),
+    (_pickle(_frombuffer(b"\0" * 8, F8, (1.0,))), "shape"),
+    (_pickle(_frombuffer(b"\0" * 8, F8, [1])), "shape"),
+    (_pickle(_frombuffer(b"\0" * 24, F8, (2,))), "not the 16 bytes"),
+    (_pickle(_global("numpy.core.numeric", "_frombuffer"), b"(", _p("\0" * 8), F8, _p((1,)), _p("C"), b"tR"),
+     "not the 8 bytes"),  # a str buffer
+])  # fmt: skip
+def test_scalars_and_1d_arrays_of_a_built_dtype_keep_every_check(data: bytes, match: str) -> None:
+    with pytest.raises(UnsafePickleError, match=match):
+        _load(data)
+
+
+@pytest.mark.parametrize("protocol", PROTOCOLS)
+def test_1d_arrays_of_every_dtype_round_trip(protocol: int) -> None:
+    value = [a.reshape(-1).copy() for a in _arrays()[::8]] + [np.arange(5, dtype=">f8"), np.arange(7, dtype="<i2")]
+    data = pickle.dumps(value, protocol=protocol)
+    _same(_load(data), pickle.loads(data))
+
+
 def test_placements_no_swap_can_reach_are_refused() -> None:
     cycle = ([], np.arange(3.0))
     cycle[0].append(cycle)  # a tuple that holds an array and reaches itself

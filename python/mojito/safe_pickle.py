@@ -31,6 +31,7 @@ import gzip
 import io
 import lzma
 import pickle
+import struct
 import sys
 import types
 import zlib
@@ -49,6 +50,10 @@ _MAX_NDIM = 32  # numpy 1's limit
 _MAX_STR = 1 << 20  # characters of a 'U' element, bytes of an 'S' element
 _NUMERIC = frozenset("b1 i1 i2 i4 i8 u1 u2 u4 u8 f2 f4 f8 c8 c16".split())
 _ABSENT = object()  # an attribute a global did not have
+# numeric dtypes whose scalar is `dtype.type` of the struct-unpacked value, bit for bit (a float's NaN excepted)
+_UNPACK = {f"{o}{d}": struct.Struct(("<" if o == "|" else o) + c).unpack
+           for d, c in zip("i1 u1 i2 u2 i4 u4 i8 u8 f2 f4 f8".split(), "bBhHiIqQefd")
+           for o in (("|",) if d in ("i1", "u1") else ("<", ">"))}  # fmt: skip
 
 
 class UnsafePickleError(pickle.UnpicklingError, ValueError):
@@ -95,13 +100,15 @@ class _Stub:
 
 
 class _DTypeStub(_Stub):
-    """`numpy.dtype(descr, align, copy)`, known at its BUILD `(3, order, None, None, None, elsize, ...)`."""
+    """`numpy.dtype(descr, align, copy)`, known at its BUILD `(3, order, None, None, None, elsize, ...)`;
+    `fast` is then, for an integer or float dtype, (itemsize, struct unpack of its bytes, scalar type)."""
 
-    __slots__ = ("descr",)
+    __slots__ = ("descr", "fast")
 
     def __init__(self, descr: str) -> None:
         super().__init__()
         self.descr = descr
+        self.fast: tuple[int, Any, type] | None = None
 
     def __setstate__(self, state: Any) -> None:
         if self.value is not None:
@@ -109,7 +116,9 @@ class _DTypeStub(_Stub):
         if not (type(state) is tuple and len(state) == 8 and type(state[0]) is int and state[0] == 3
                 and state[2] is None and state[3] is None and state[4] is None):  # fmt: skip
             raise UnsafePickleError(f"numpy dtype state {_show(state)} is not (3, order, None, None, None, ...)")
-        self.value = _dtype(self.descr, state[1], state[5])
+        self.value = dt = _dtype(self.descr, state[1], state[5])
+        unpack = _UNPACK.get(dt.str)
+        self.fast = None if unpack is None else (dt.itemsize, unpack, dt.type)
 
 
 class _ArrayStub(_Stub):
@@ -253,12 +262,14 @@ class _Loader:
                                 f"in 0..{self.limit}")  # fmt: skip
 
     def array(self, data: Any, dt: np.dtype, shape: Any, fortran: bool) -> np.ndarray:
-        count = self.count(shape)
+        one = type(shape) is tuple and len(shape) == 1 and type(shape[0]) is int and 0 <= shape[0] <= self.limit
+        count = shape[0] if one else self.count(shape)  # (a cache's arrays are 1-d)
         if type(data) not in (bytes, bytearray, memoryview) or len(data) != count * dt.itemsize:
             raise UnsafePickleError(f"numpy array data is {_show(data)}, not the {count * dt.itemsize} bytes of "
                                     f"shape {shape} and dtype {dt}")  # fmt: skip
         self.charge(len(data))
-        return np.frombuffer(data, dt, count).reshape(shape, order="F" if fortran else "C").copy(order="K")
+        flat = np.frombuffer(data, dt, count)
+        return flat.copy() if one else flat.reshape(shape, order="F" if fortran else "C").copy(order="K")
 
     def stub(self, stub: _Stub) -> _Stub:
         self.stubs.append(stub)
@@ -278,7 +289,17 @@ class _Loader:
 
     def scalar(self, dtype: Any, *args: Any) -> np.generic:  # (inlined checks: a cache holds a thousand)
         """`scalar(dtype, bytes)`: the numpy scalar itself, no stub. A BUILD aimed at it reaches
-        `numpy.generic.__setstate__`, which ignores its argument (a test holds numpy to that)."""
+        `numpy.generic.__setstate__`, which ignores its argument (a test holds numpy to that). An integer or
+        float one is its type of the struct-unpacked value (a NaN, whose payload a conversion could change,
+        goes through numpy)."""
+        fast = dtype.fast if type(dtype) is _DTypeStub else None
+        if fast is not None and len(args) == 1 and type(args[0]) is bytes and len(args[0]) == fast[0]:
+            x = fast[1](args[0])[0]
+            if x == x:
+                self.left -= fast[0]
+                if self.left < 0:
+                    self.charge(0)
+                return fast[2](x)
         dt = dtype.value if type(dtype) is _DTypeStub else _built_dtype(dtype)
         if dt is None or dt.hasobject or len(args) != 1 or type(args[0]) is not bytes or len(args[0]) != dt.itemsize:
             dt = _built_dtype(dtype)
@@ -290,11 +311,14 @@ class _Loader:
 
     def frombuffer(self, buf: Any, dtype: Any, shape: Any, order: Any) -> _Stub:
         """numpy's array under protocol 5: `_frombuffer(buffer, dtype, shape, order)`, the buffer in-band."""
-        dt = _built_dtype(dtype)
-        if dt.hasobject or order not in ("C", "F"):
+        dt = dtype.value if type(dtype) is _DTypeStub else None
+        if dt is None or dt.hasobject or order not in ("C", "F"):
+            dt = _built_dtype(dtype)
             raise UnsafePickleError(f"numpy _frombuffer of dtype {dt} in order {_show(order)}")
         data = buf.raw() if isinstance(buf, pickle.PickleBuffer) else buf
-        return self.stub(_Stub(self.array(data, dt, shape, order == "F")))
+        stub = _Stub(self.array(data, dt, shape, order == "F"))
+        self.stubs.append(stub)
+        return stub
 
 
 @functools.cache
