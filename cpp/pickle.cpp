@@ -21,7 +21,7 @@ namespace py = pybind11;
 namespace {
 
 /// str, bytes, bytearray, int, float, complex, bool, None: what holds no object a pass must look into.
-bool is_leaf(PyObject* v) {
+bool is_plain_leaf(PyObject* v) {
   return v == Py_None || PyUnicode_CheckExact(v) || PyLong_CheckExact(v) || PyFloat_CheckExact(v) ||
          PyBool_Check(v) || PyBytes_CheckExact(v) || PyByteArray_CheckExact(v) || PyComplex_CheckExact(v);
 }
@@ -44,11 +44,16 @@ class RecursionGuard {
 /// reused meanwhile; a stub reached again while its objects are being swapped is a cycle and is refused.
 class StubSwap {
  public:
-  StubSwap(py::handle stub, py::dict layouts, py::handle error, Py_ssize_t max_depth)
+  StubSwap(py::handle stub, py::dict layouts, py::tuple leaves, py::handle error, Py_ssize_t max_depth)
       : stub_(reinterpret_cast<PyTypeObject*>(stub.ptr())),
         layouts_(std::move(layouts)),
+        leaves_(std::move(leaves)),
         error_(error),
         max_depth_(max_depth) {
+    for (py::handle t : leaves_) {
+      if (!PyType_Check(t.ptr())) throw py::type_error("swap_stubs: `leaves` holds a non-type");
+      leaf_types_.push_back(reinterpret_cast<PyTypeObject*>(t.ptr()));
+    }
     seen_.reserve(4096);  // (a metric cache: some 2,000 objects)
     visited_.reserve(4096);
   }
@@ -56,6 +61,15 @@ class StubSwap {
   py::object run(py::handle root) { return is_leaf(root.ptr()) ? py::reinterpret_borrow<py::object>(root) : swap(root, 0); }
 
  private:
+  /// A plain leaf, or an instance of exactly one of `leaves` (numpy's scalar types: they hold no object).
+  bool is_leaf(PyObject* v) const {
+    if (is_plain_leaf(v)) return true;
+    const PyTypeObject* type = Py_TYPE(v);
+    for (const PyTypeObject* leaf : leaf_types_)
+      if (type == leaf) return true;
+    return false;
+  }
+
   [[noreturn]] void refuse(const std::string& message) const {
     PyErr_SetString(error_.ptr(), message.c_str());
     throw py::error_already_set();
@@ -171,6 +185,8 @@ class StubSwap {
 
   PyTypeObject* stub_;
   py::dict layouts_;
+  py::tuple leaves_;  // (holds the types leaf_types_ points to)
+  std::vector<const PyTypeObject*> leaf_types_;
   py::handle error_;
   Py_ssize_t max_depth_;
   py::str value_{"value"};
@@ -197,12 +213,12 @@ void pickle(py::module_& m) {
       "indices, STOP, truncation), or None: the checks before mojito.safe_pickle runs it.");
   m.def(
       "swap_stubs",
-      [](py::handle root, py::type stub, py::dict layouts, py::type error, Py_ssize_t max_depth) {
-        return StubSwap(stub, std::move(layouts), error, max_depth).run(root);
+      [](py::handle root, py::type stub, py::dict layouts, py::tuple leaves, py::type error, Py_ssize_t max_depth) {
+        return StubSwap(stub, std::move(layouts), std::move(leaves), error, max_depth).run(root);
       },
-      py::arg("root"), py::arg("stub"), py::arg("layouts"), py::arg("error"), py::arg("max_depth"),
+      py::arg("root"), py::arg("stub"), py::arg("layouts"), py::arg("leaves"), py::arg("error"), py::arg("max_depth"),
       "`root` with each instance of `stub` (or a subclass) in it swapped for its value (mojito.safe_pickle's pass after "
-      "unpickling; its rules are stated there). Raises `error` for a stub without a value, an object array "
+      "unpickling; its rules are stated there); objects of exactly one of the types `leaves` are not looked into. Raises `error` for a stub without a value, an object array "
       "that contains itself, containers nested deeper than `max_depth`.");
 }
 

@@ -752,6 +752,25 @@ def test_the_scan_takes_bytes_only() -> None:
     assert _load(bytearray(_pickle(_p(1)))) == 1  # (loads copies other buffers into bytes first)
 
 
+def test_the_swap_skips_exact_numpy_scalars_only() -> None:
+    """numpy scalars (exact types) are leaves of the swap; a stub beside them, or in an instance of a subclass
+    of one, is still reached."""
+    from mojito import _core
+
+    class Float(np.float64):
+        __slots__ = ("held",)
+
+    stub, holder = P._Stub(np.arange(2.0)), Float(1.5)
+    holder.held = P._Stub(np.arange(3.0))
+    out = _core.swap_stubs([np.float64(1), stub, np.str_("a"), holder], P._Stub, {Float: (("held",), False)},
+                           P._SCALARS, UnsafePickleError, 10)  # fmt: skip
+    assert type(out[0]) is np.float64 and type(out[1]) is np.ndarray and out[2] == "a"
+    assert out[3] is holder and type(holder.held) is np.ndarray
+    with pytest.raises(TypeError, match="non-type"):
+        _core.swap_stubs([], P._Stub, {}, (np.float64, 1), UnsafePickleError, 10)
+    assert P._SCALARS[0] is np.float64 and {np.dtype(d).type for d in P._NUMERIC} < set(P._SCALARS)
+
+
 # -- numpy scalars are returned as they are: numpy's BUILD on them is a no-op -------------------------------
 
 

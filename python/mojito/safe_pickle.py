@@ -9,8 +9,9 @@ to this module's builders, which check the state from primitives (a dtype from a
 the shape, the byte count, the order) and build each array with `np.frombuffer(...).reshape(...).copy()`.
 While the pickle runs it holds inert stubs for dtypes and arrays, and numpy scalars themselves (whose
 `__setstate__`, numpy.generic's, ignores any state: a test holds numpy to that), so no BUILD opcode reaches a
-numpy `__setstate__` that reads its state; then one pass over the result swaps each stub for its array or
-dtype and refuses one that never got its state. The opcode scan and that pass run in C++
+numpy `__setstate__` that reads its state; then one pass over the result (which does not look into exact
+numpy scalars: they hold no object) swaps each stub for its array or dtype and refuses one that never got its
+state. An integer or float scalar is its type of the struct-unpacked bytes (bit for bit; a NaN through numpy). The opcode scan and that pass run in C++
 (`mojito._core.scan_pickle`, `swap_stubs`); their rules are stated here.
 
 Bounds, checked before what they guard is allocated: the input (and decompressed) size, the bytes of all
@@ -54,6 +55,8 @@ _ABSENT = object()  # an attribute a global did not have
 _UNPACK = {f"{o}{d}": struct.Struct(("<" if o == "|" else o) + c).unpack
            for d, c in zip("i1 u1 i2 u2 i4 u4 i8 u8 f2 f4 f8".split(), "bBhHiIqQefd")
            for o in (("|",) if d in ("i1", "u1") else ("<", ">"))}  # fmt: skip
+# the scalar types a load can return (float64 first: the swap tries them in turn); they hold no other object
+_SCALARS = (np.float64, *sorted({np.dtype(d).type for d in _NUMERIC} - {np.float64}, key=str), np.str_, np.bytes_)
 
 
 class UnsafePickleError(pickle.UnpicklingError, ValueError):
@@ -233,7 +236,7 @@ class _Loader:
         unpickler = _Unpickler(io.BytesIO(data), table)
         result = unpickler.load()
         del unpickler  # its memo holds every object
-        result = _core.swap_stubs(result, _Stub, self.layouts, UnsafePickleError, self.max_depth)
+        result = _core.swap_stubs(result, _Stub, self.layouts, _SCALARS, UnsafePickleError, self.max_depth)
         for i in range(len(self.arrays)):  # (indices: a loop variable would be one more reference)
             self.arrays[i].release()
         for stubs in (self.stubs, self.arrays):  # a stub referenced beyond its list sits where no swap reaches
@@ -287,27 +290,30 @@ class _Loader:
         self.arrays.append(stub)
         return stub
 
-    def scalar(self, dtype: Any, *args: Any) -> np.generic:  # (inlined checks: a cache holds a thousand)
+    def scalar(self, dtype: Any, data: Any = _ABSENT, *rest: Any) -> np.generic:  # (inlined: a cache has 1,000)
         """`scalar(dtype, bytes)`: the numpy scalar itself, no stub. A BUILD aimed at it reaches
         `numpy.generic.__setstate__`, which ignores its argument (a test holds numpy to that). An integer or
         float one is its type of the struct-unpacked value (a NaN, whose payload a conversion could change,
         goes through numpy)."""
         fast = dtype.fast if type(dtype) is _DTypeStub else None
-        if fast is not None and len(args) == 1 and type(args[0]) is bytes and len(args[0]) == fast[0]:
-            x = fast[1](args[0])[0]
-            if x == x:
-                self.left -= fast[0]
-                if self.left < 0:
-                    self.charge(0)
-                return fast[2](x)
+        if fast is not None and not rest and type(data) is bytes:
+            size, unpack, make = fast
+            if len(data) == size:
+                (x,) = unpack(data)
+                if x == x:
+                    self.left -= size
+                    if self.left < 0:
+                        self.charge(0)
+                    return make(x)
         dt = dtype.value if type(dtype) is _DTypeStub else _built_dtype(dtype)
-        if dt is None or dt.hasobject or len(args) != 1 or type(args[0]) is not bytes or len(args[0]) != dt.itemsize:
+        if dt is None or dt.hasobject or rest or type(data) is not bytes or len(data) != dt.itemsize:
             dt = _built_dtype(dtype)
-            raise UnsafePickleError(f"numpy scalar of dtype {dt} from {_show(args)}, not {dt.itemsize} bytes")
+            given = () if data is _ABSENT else (data, *rest)
+            raise UnsafePickleError(f"numpy scalar of dtype {dt} from {_show(given)}, not {dt.itemsize} bytes")
         self.left -= dt.itemsize
         if self.left < 0:
             self.charge(0)
-        return np.ndarray((), dt, args[0])[()]
+        return np.ndarray((), dt, data)[()]
 
     def frombuffer(self, buf: Any, dtype: Any, shape: Any, order: Any) -> _Stub:
         """numpy's array under protocol 5: `_frombuffer(buffer, dtype, shape, order)`, the buffer in-band."""
