@@ -218,7 +218,8 @@ void pickle(py::module_& m) {
       },
       py::arg("root"), py::arg("stub"), py::arg("layouts"), py::arg("leaves"), py::arg("error"), py::arg("max_depth"),
       "`root` with each instance of `stub` (or a subclass) in it swapped for its value (mojito.safe_pickle's pass after "
-      "unpickling; its rules are stated there); objects of exactly one of the types `leaves` are not looked into. Raises `error` for a stub without a value, an object array "
+      "unpickling; its rules are stated there); objects of exactly one of the types `leaves` are not looked into. "
+      "Raises `error` for a stub without a value, an object array "
       "that contains itself, containers nested deeper than `max_depth`.");
 }
 

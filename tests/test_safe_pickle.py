@@ -361,8 +361,9 @@ def test_scalars_of_one_memoised_dtype_are_bit_identical(protocol: int) -> None:
         dt = np.dtype(key)
         raw = [rng.bytes(dt.itemsize) for _ in range(300)]
         if dt.kind == "f":
-            raw += [np.array(v).astype(dt).tobytes() for v in special] + [b"\x01" + b"\x00" * (dt.itemsize - 2) + b"\x7f",
-                                                                      b"\xff" * dt.itemsize]  # fmt: skip
+            signalling = {2: 0x7C01, 4: 0x7F800001, 8: 0x7FF0000000000001}[dt.itemsize]  # a NaN, quiet bit clear
+            nan = np.array(signalling, f"{dt.byteorder}u{dt.itemsize}").tobytes()
+            raw += [np.array(v).astype(dt).tobytes() for v in special] + [nan, b"\xff" * dt.itemsize]
         value = [np.frombuffer(b, dt)[0] for b in raw]
         data = pickle.dumps(value, protocol=protocol)
         assert data.count(b"dtype") == 1  # one dtype object, memoised
@@ -539,6 +540,32 @@ def test_files_plain_and_compressed(tmp_path: Path) -> None:
             read_pickle_file(f, allowed={}, what="log", max_bytes=1 << 20)
     with pytest.raises(FileNotFoundError):  # not a property of the bytes: the caller reports it
         read_pickle_file(tmp_path / "missing.pkl", allowed={}, what="log", max_bytes=1 << 20)
+
+
+def test_xz_files_read_as_lzmafile_reads_them(tmp_path: Path) -> None:
+    """One stream is read in one call; streams one after another, trailing bytes, truncation and damage are
+    left to LZMAFile (the same bytes, or its error)."""
+    raw = pickle.dumps({"a": np.arange(500.0)}, protocol=5)
+    one = lzma.compress(raw, preset=0)
+    f = tmp_path / "c.pkl"
+    damaged = one[:40] + b"\xff" * 40 + one[80:]
+    for blob in (one, one + lzma.compress(b"", preset=0), one + b"\0" * 8, one + b"junk", one[:-3], damaged):
+        f.write_bytes(blob)
+        with open(f, "rb") as fh:
+            try:
+                expected = P._read_capped(lzma.LZMAFile(fh), 1 << 20)
+            except (lzma.LZMAError, EOFError) as err:
+                expected = type(err)
+        with open(f, "rb") as fh:
+            try:
+                got = P._read_xz(fh, 1 << 20)
+            except (lzma.LZMAError, EOFError) as err:
+                got = type(err)
+        assert got == expected, blob[-8:]
+    f.write_bytes(one)
+    with pytest.raises(UnsafePickleError, match=f"more than the {len(raw) - 1} bytes"):
+        read_pickle_file(f, allowed={}, what="log", max_bytes=len(raw) - 1)
+    assert type(read_pickle_file(f, allowed={}, what="log", max_bytes=len(raw))) is dict
 
 
 def test_an_openscene_log_as_the_converter_writes_it(tmp_path: Path) -> None:

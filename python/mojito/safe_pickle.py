@@ -11,8 +11,9 @@ While the pickle runs it holds inert stubs for dtypes and arrays, and numpy scal
 `__setstate__`, numpy.generic's, ignores any state: a test holds numpy to that), so no BUILD opcode reaches a
 numpy `__setstate__` that reads its state; then one pass over the result (which does not look into exact
 numpy scalars: they hold no object) swaps each stub for its array or dtype and refuses one that never got its
-state. An integer or float scalar is its type of the struct-unpacked bytes (bit for bit; a NaN through numpy). The opcode scan and that pass run in C++
-(`mojito._core.scan_pickle`, `swap_stubs`); their rules are stated here.
+state. An integer or float scalar is its type of the struct-unpacked bytes (bit for bit; a NaN through numpy).
+The opcode scan and that pass run in C++ (`mojito._core.scan_pickle`, `swap_stubs`); their rules are stated
+here.
 
 Bounds, checked before what they guard is allocated: the input (and decompressed) size, the bytes of all
 arrays one load builds, the nesting depth, the memo indices (CPython's C unpickler, before gh-115952,
@@ -395,13 +396,12 @@ def loads(data: bytes, *, allowed: Mapping[tuple[str, str], Any], what: str, max
             gc.enable()
 
 
-_COMPRESSED = {b"\xfd7zXZ\x00": lzma.LZMAFile, b"\x1f\x8b": lambda f: gzip.GzipFile(fileobj=f), b"BZh": bz2.BZ2File}
 
 
 def read_pickle_file(path: str | Path, *, allowed: Mapping[tuple[str, str], Any], what: str, max_bytes: int,
                      max_depth: int = MAX_DEPTH) -> Any:  # fmt: skip
     """`loads` of a pickle file, plain or xz / gzip / bz2 compressed (told by its magic bytes) and decompressed
-    incrementally: the file and its content are each refused past `max_bytes`. Messages start with
+    with its output capped: the file and its content are each refused past `max_bytes`. Messages start with
     "<path> (<what>)"; an OSError opening or reading the file passes through unchanged."""
     label = f"{path} ({what})"
     with open(path, "rb") as f:
@@ -411,9 +411,9 @@ def read_pickle_file(path: str | Path, *, allowed: Mapping[tuple[str, str], Any]
         f.seek(0)
         head = f.read(6)
         f.seek(0)
-        opener = next((o for magic, o in _COMPRESSED.items() if head.startswith(magic)), None)
+        reader = next((r for magic, r in _COMPRESSED.items() if head.startswith(magic)), None)
         try:
-            data = f.read() if opener is None else _read_capped(opener(f), max_bytes)
+            data = f.read() if reader is None else reader(f, max_bytes)
         except UnsafePickleError as err:
             raise UnsafePickleError(f"{label}: {err}") from None
         except (EOFError, lzma.LZMAError, zlib.error, OSError) as err:
@@ -430,3 +430,23 @@ def _read_capped(stream: BinaryIO, max_bytes: int) -> bytes:
         if len(out) > max_bytes:
             raise UnsafePickleError(f"decompresses to more than the {max_bytes} bytes allowed")
     return bytes(out)
+
+
+def _read_xz(f: BinaryIO, max_bytes: int) -> bytes:
+    """An xz file as `lzma.LZMAFile` reads it: one stream and nothing after it in one call (never more than
+    max_bytes + 1 bytes out); any other file (streams one after another, truncated, damaged) by LZMAFile."""
+    stream = lzma.LZMADecompressor()
+    try:
+        data = stream.decompress(f.read(), max_length=max_bytes + 1)
+    except lzma.LZMAError:
+        data = None
+    if data is not None and len(data) > max_bytes:
+        raise UnsafePickleError(f"decompresses to more than the {max_bytes} bytes allowed")
+    if data is not None and stream.eof and not stream.unused_data:
+        return data
+    f.seek(0)
+    return _read_capped(lzma.LZMAFile(f), max_bytes)
+
+
+_COMPRESSED = {b"\xfd7zXZ\x00": _read_xz, b"\x1f\x8b": lambda f, n: _read_capped(gzip.GzipFile(fileobj=f), n),
+               b"BZh": lambda f, n: _read_capped(bz2.BZ2File(f), n)}  # fmt: skip
