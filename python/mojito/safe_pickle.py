@@ -20,7 +20,7 @@ arrays one load builds, the nesting depth, the memo indices (CPython's C unpickl
 zero-fills a memo table sized by the largest PUT index: 7 bytes can ask for gigabytes). Every failure is a
 ValueError: `UnsafePickleError` for what these checks refuse, a chained ValueError for the rest.
 
-About 400 lines in one file: the builders, the loader and the post-pass check one another's assumptions, and
+About 450 lines in one file: the builders, the loader and the post-pass check one another's assumptions, and
 a reader of a security boundary should see all of it at once.
 """
 
