@@ -344,6 +344,68 @@ def test_malformed_numpy_state_and_streams_are_refused(data: bytes, match: str) 
         _load(data)
 
 
+def _scalar(dtype_ops: bytes, data: bytes) -> bytes:
+    return _global("numpy.core.multiarray", "scalar") + b"(" + dtype_ops + _p(data) + b"tR"
+
+
+_F4 = _dtype_ops("f4", (3, "<", None, None, None, -1, -1, 0))
+
+
+@pytest.mark.parametrize("protocol", PROTOCOLS)
+def test_scalars_of_one_memoised_dtype_are_bit_identical(protocol: int) -> None:
+    """Hundreds of scalars sharing one pickled dtype (the struct-unpacked path of each integer and float dtype,
+    NaN payloads, infinities, signed zeros and subnormals through numpy's) are numpy's own, bit for bit."""
+    rng = np.random.default_rng(7)
+    special = [0.0, -0.0, np.inf, -np.inf, np.nan, 5e-324, 1e-45, 6e-8]
+    for key in P._UNPACK:
+        dt = np.dtype(key)
+        raw = [rng.bytes(dt.itemsize) for _ in range(300)]
+        if dt.kind == "f":
+            signalling = {2: 0x7C01, 4: 0x7F800001, 8: 0x7FF0000000000001}[dt.itemsize]  # a NaN, quiet bit clear
+            nan = np.array(signalling, f"{dt.byteorder}u{dt.itemsize}").tobytes()
+            raw += [np.array(v).astype(dt).tobytes() for v in special] + [nan, b"\xff" * dt.itemsize]
+        value = [np.frombuffer(b, dt)[0] for b in raw]
+        data = pickle.dumps(value, protocol=protocol)
+        assert data.count(b"dtype") == 1  # one dtype object, memoised
+        _same(_load(data), pickle.loads(data))
+
+
+@pytest.mark.parametrize("data,match", [
+    (_pickle(_scalar(_F4, b"A" * 8)), "not 4 bytes"),
+    (_pickle(_scalar(F8, b"A" * 9)), "not 8 bytes"),
+    (_pickle(F8, b"q\x64", _scalar(b"h\x64", b"A" * 8), b"0", _scalar(b"h\x64", b"A" * 7)), "not 8 bytes"),
+    (_pickle(F8, b"q\x64", _scalar(b"h\x64", b"A" * 8), b"0", _global("numpy.core.multiarray", "scalar"), b"(h\x64",
+             _bytearray(b"A" * 8), b"tR"), "not 8 bytes"),  # a bytearray, not bytes
+    (_pickle(_global("numpy.core.multiarray", "scalar"), b"(", F8, b"tR"), "not 8 bytes"),
+    (_pickle(_global("numpy.core.multiarray", "scalar"), b"(", F8, _p(b"A" * 8), _p(1), b"tR"), "not 8 bytes"),
+    (_pickle(_scalar(_global("numpy", "dtype") + _p(("f8", False, True)) + b"R", b"A" * 8)), "BUILD state"),
+    (_pickle(_global("numpy", "dtype"), _p(("f8", False, True)), b"Rq\x64", _scalar(b"h\x64", b"A" * 8), b"0h\x64",
+             _p((3, "<", None, None, None, -1, -1, 0)), b"b"), "BUILD state"),  # its BUILD after the scalar
+    (_pickle(F8, b"q\x64", _scalar(b"h\x64", b"A" * 8), b"0h\x64", _p((3, "<", None, None, None, -1, -1, 0)), b"b"),
+     "BUILD state twice"),  # a used dtype cannot change
+    (_pickle(_scalar(OBJ, b"A" * 8)), "scalar of dtype object"),
+    (_pickle(_frombuffer(b"\0" * 8, _global("numpy", "dtype") + _p(("f8", False, True)) + b"R", (1,))),
+     "BUILD state"),
+    (_pickle(_frombuffer(b"\0" * 8, F8, (True,))), "shape"),
+    (_pickle(_frombuffer(b"\0" * 8, F8, (-1,))), "shape"),
+    (_pickle(_frombuffer(b"\0" * 8, F8, (1.0,))), "shape"),
+    (_pickle(_frombuffer(b"\0" * 8, F8, [1])), "shape"),
+    (_pickle(_frombuffer(b"\0" * 24, F8, (2,))), "not the 16 bytes"),
+    (_pickle(_global("numpy.core.numeric", "_frombuffer"), b"(", _p("\0" * 8), F8, _p((1,)), _p("C"), b"tR"),
+     "not the 8 bytes"),  # a str buffer
+])  # fmt: skip
+def test_scalars_and_1d_arrays_of_a_built_dtype_keep_every_check(data: bytes, match: str) -> None:
+    with pytest.raises(UnsafePickleError, match=match):
+        _load(data)
+
+
+@pytest.mark.parametrize("protocol", PROTOCOLS)
+def test_1d_arrays_of_every_dtype_round_trip(protocol: int) -> None:
+    value = [a.reshape(-1).copy() for a in _arrays()[::8]] + [np.arange(5, dtype=">f8"), np.arange(7, dtype="<i2")]
+    data = pickle.dumps(value, protocol=protocol)
+    _same(_load(data), pickle.loads(data))
+
+
 def test_placements_no_swap_can_reach_are_refused() -> None:
     cycle = ([], np.arange(3.0))
     cycle[0].append(cycle)  # a tuple that holds an array and reaches itself
@@ -478,6 +540,32 @@ def test_files_plain_and_compressed(tmp_path: Path) -> None:
             read_pickle_file(f, allowed={}, what="log", max_bytes=1 << 20)
     with pytest.raises(FileNotFoundError):  # not a property of the bytes: the caller reports it
         read_pickle_file(tmp_path / "missing.pkl", allowed={}, what="log", max_bytes=1 << 20)
+
+
+def test_xz_files_read_as_lzmafile_reads_them(tmp_path: Path) -> None:
+    """One stream is read in one call; streams one after another, trailing bytes, truncation and damage are
+    left to LZMAFile (the same bytes, or its error)."""
+    raw = pickle.dumps({"a": np.arange(500.0)}, protocol=5)
+    one = lzma.compress(raw, preset=0)
+    f = tmp_path / "c.pkl"
+    damaged = one[:40] + b"\xff" * 40 + one[80:]
+    for blob in (one, one + lzma.compress(b"", preset=0), one + b"\0" * 8, one + b"junk", one[:-3], damaged):
+        f.write_bytes(blob)
+        with open(f, "rb") as fh:
+            try:
+                expected = P._read_capped(lzma.LZMAFile(fh), 1 << 20)
+            except (lzma.LZMAError, EOFError) as err:
+                expected = type(err)
+        with open(f, "rb") as fh:
+            try:
+                got = P._read_xz(fh, 1 << 20)
+            except (lzma.LZMAError, EOFError) as err:
+                got = type(err)
+        assert got == expected, blob[-8:]
+    f.write_bytes(one)
+    with pytest.raises(UnsafePickleError, match=f"more than the {len(raw) - 1} bytes"):
+        read_pickle_file(f, allowed={}, what="log", max_bytes=len(raw) - 1)
+    assert type(read_pickle_file(f, allowed={}, what="log", max_bytes=len(raw))) is dict
 
 
 def test_an_openscene_log_as_the_converter_writes_it(tmp_path: Path) -> None:
@@ -689,6 +777,25 @@ def test_the_scan_takes_bytes_only() -> None:
     with pytest.raises(TypeError):
         _core.scan_pickle(bytearray(b"\x80\x05N."))  # mutable: it is read with the GIL released
     assert _load(bytearray(_pickle(_p(1)))) == 1  # (loads copies other buffers into bytes first)
+
+
+def test_the_swap_skips_exact_numpy_scalars_only() -> None:
+    """numpy scalars (exact types) are leaves of the swap; a stub beside them, or in an instance of a subclass
+    of one, is still reached."""
+    from mojito import _core
+
+    class Float(np.float64):
+        __slots__ = ("held",)
+
+    stub, holder = P._Stub(np.arange(2.0)), Float(1.5)
+    holder.held = P._Stub(np.arange(3.0))
+    out = _core.swap_stubs([np.float64(1), stub, np.str_("a"), holder], P._Stub, {Float: (("held",), False)},
+                           P._SCALARS, UnsafePickleError, 10)  # fmt: skip
+    assert type(out[0]) is np.float64 and type(out[1]) is np.ndarray and out[2] == "a"
+    assert out[3] is holder and type(holder.held) is np.ndarray
+    with pytest.raises(TypeError, match="non-type"):
+        _core.swap_stubs([], P._Stub, {}, (np.float64, 1), UnsafePickleError, 10)
+    assert P._SCALARS[0] is np.float64 and {np.dtype(d).type for d in P._NUMERIC} < set(P._SCALARS)
 
 
 # -- numpy scalars are returned as they are: numpy's BUILD on them is a no-op -------------------------------

@@ -9,16 +9,18 @@ to this module's builders, which check the state from primitives (a dtype from a
 the shape, the byte count, the order) and build each array with `np.frombuffer(...).reshape(...).copy()`.
 While the pickle runs it holds inert stubs for dtypes and arrays, and numpy scalars themselves (whose
 `__setstate__`, numpy.generic's, ignores any state: a test holds numpy to that), so no BUILD opcode reaches a
-numpy `__setstate__` that reads its state; then one pass over the result swaps each stub for its array or
-dtype and refuses one that never got its state. The opcode scan and that pass run in C++
-(`mojito._core.scan_pickle`, `swap_stubs`); their rules are stated here.
+numpy `__setstate__` that reads its state; then one pass over the result (which does not look into exact
+numpy scalars: they hold no object) swaps each stub for its array or dtype and refuses one that never got its
+state. An integer or float scalar is its type of the struct-unpacked bytes (bit for bit; a NaN through numpy).
+The opcode scan and that pass run in C++ (`mojito._core.scan_pickle`, `swap_stubs`); their rules are stated
+here.
 
 Bounds, checked before what they guard is allocated: the input (and decompressed) size, the bytes of all
 arrays one load builds, the nesting depth, the memo indices (CPython's C unpickler, before gh-115952,
 zero-fills a memo table sized by the largest PUT index: 7 bytes can ask for gigabytes). Every failure is a
 ValueError: `UnsafePickleError` for what these checks refuse, a chained ValueError for the rest.
 
-About 400 lines in one file: the builders, the loader and the post-pass check one another's assumptions, and
+About 450 lines in one file: the builders, the loader and the post-pass check one another's assumptions, and
 a reader of a security boundary should see all of it at once.
 """
 
@@ -31,6 +33,7 @@ import gzip
 import io
 import lzma
 import pickle
+import struct
 import sys
 import types
 import zlib
@@ -49,6 +52,12 @@ _MAX_NDIM = 32  # numpy 1's limit
 _MAX_STR = 1 << 20  # characters of a 'U' element, bytes of an 'S' element
 _NUMERIC = frozenset("b1 i1 i2 i4 i8 u1 u2 u4 u8 f2 f4 f8 c8 c16".split())
 _ABSENT = object()  # an attribute a global did not have
+# numeric dtypes whose scalar is `dtype.type` of the struct-unpacked value, bit for bit (a float's NaN excepted)
+_UNPACK = {f"{o}{d}": struct.Struct(("<" if o == "|" else o) + c).unpack
+           for d, c in zip("i1 u1 i2 u2 i4 u4 i8 u8 f2 f4 f8".split(), "bBhHiIqQefd")
+           for o in (("|",) if d in ("i1", "u1") else ("<", ">"))}  # fmt: skip
+# the scalar types a load can return (float64 first: the swap tries them in turn); they hold no other object
+_SCALARS = (np.float64, *sorted({np.dtype(d).type for d in _NUMERIC} - {np.float64}, key=str), np.str_, np.bytes_)
 
 
 class UnsafePickleError(pickle.UnpicklingError, ValueError):
@@ -95,13 +104,15 @@ class _Stub:
 
 
 class _DTypeStub(_Stub):
-    """`numpy.dtype(descr, align, copy)`, known at its BUILD `(3, order, None, None, None, elsize, ...)`."""
+    """`numpy.dtype(descr, align, copy)`, known at its BUILD `(3, order, None, None, None, elsize, ...)`;
+    `fast` is then, for an integer or float dtype, (itemsize, struct unpack of its bytes, scalar type)."""
 
-    __slots__ = ("descr",)
+    __slots__ = ("descr", "fast")
 
     def __init__(self, descr: str) -> None:
         super().__init__()
         self.descr = descr
+        self.fast: tuple[int, Any, type] | None = None
 
     def __setstate__(self, state: Any) -> None:
         if self.value is not None:
@@ -109,7 +120,9 @@ class _DTypeStub(_Stub):
         if not (type(state) is tuple and len(state) == 8 and type(state[0]) is int and state[0] == 3
                 and state[2] is None and state[3] is None and state[4] is None):  # fmt: skip
             raise UnsafePickleError(f"numpy dtype state {_show(state)} is not (3, order, None, None, None, ...)")
-        self.value = _dtype(self.descr, state[1], state[5])
+        self.value = dt = _dtype(self.descr, state[1], state[5])
+        unpack = _UNPACK.get(dt.str)
+        self.fast = None if unpack is None else (dt.itemsize, unpack, dt.type)
 
 
 class _ArrayStub(_Stub):
@@ -224,7 +237,7 @@ class _Loader:
         unpickler = _Unpickler(io.BytesIO(data), table)
         result = unpickler.load()
         del unpickler  # its memo holds every object
-        result = _core.swap_stubs(result, _Stub, self.layouts, UnsafePickleError, self.max_depth)
+        result = _core.swap_stubs(result, _Stub, self.layouts, _SCALARS, UnsafePickleError, self.max_depth)
         for i in range(len(self.arrays)):  # (indices: a loop variable would be one more reference)
             self.arrays[i].release()
         for stubs in (self.stubs, self.arrays):  # a stub referenced beyond its list sits where no swap reaches
@@ -253,12 +266,14 @@ class _Loader:
                                 f"in 0..{self.limit}")  # fmt: skip
 
     def array(self, data: Any, dt: np.dtype, shape: Any, fortran: bool) -> np.ndarray:
-        count = self.count(shape)
+        one = type(shape) is tuple and len(shape) == 1 and type(shape[0]) is int and 0 <= shape[0] <= self.limit
+        count = shape[0] if one else self.count(shape)  # (a cache's arrays are 1-d)
         if type(data) not in (bytes, bytearray, memoryview) or len(data) != count * dt.itemsize:
             raise UnsafePickleError(f"numpy array data is {_show(data)}, not the {count * dt.itemsize} bytes of "
                                     f"shape {shape} and dtype {dt}")  # fmt: skip
         self.charge(len(data))
-        return np.frombuffer(data, dt, count).reshape(shape, order="F" if fortran else "C").copy(order="K")
+        flat = np.frombuffer(data, dt, count)
+        return flat.copy() if one else flat.reshape(shape, order="F" if fortran else "C").copy(order="K")
 
     def stub(self, stub: _Stub) -> _Stub:
         self.stubs.append(stub)
@@ -276,25 +291,41 @@ class _Loader:
         self.arrays.append(stub)
         return stub
 
-    def scalar(self, dtype: Any, *args: Any) -> np.generic:  # (inlined checks: a cache holds a thousand)
+    def scalar(self, dtype: Any, data: Any = _ABSENT, *rest: Any) -> np.generic:  # (inlined: a cache has 1,000)
         """`scalar(dtype, bytes)`: the numpy scalar itself, no stub. A BUILD aimed at it reaches
-        `numpy.generic.__setstate__`, which ignores its argument (a test holds numpy to that)."""
+        `numpy.generic.__setstate__`, which ignores its argument (a test holds numpy to that). An integer or
+        float one is its type of the struct-unpacked value (a NaN, whose payload a conversion could change,
+        goes through numpy)."""
+        fast = dtype.fast if type(dtype) is _DTypeStub else None
+        if fast is not None and not rest and type(data) is bytes:
+            size, unpack, make = fast
+            if len(data) == size:
+                (x,) = unpack(data)
+                if x == x:
+                    self.left -= size
+                    if self.left < 0:
+                        self.charge(0)
+                    return make(x)
         dt = dtype.value if type(dtype) is _DTypeStub else _built_dtype(dtype)
-        if dt is None or dt.hasobject or len(args) != 1 or type(args[0]) is not bytes or len(args[0]) != dt.itemsize:
+        if dt is None or dt.hasobject or rest or type(data) is not bytes or len(data) != dt.itemsize:
             dt = _built_dtype(dtype)
-            raise UnsafePickleError(f"numpy scalar of dtype {dt} from {_show(args)}, not {dt.itemsize} bytes")
+            given = () if data is _ABSENT else (data, *rest)
+            raise UnsafePickleError(f"numpy scalar of dtype {dt} from {_show(given)}, not {dt.itemsize} bytes")
         self.left -= dt.itemsize
         if self.left < 0:
             self.charge(0)
-        return np.ndarray((), dt, args[0])[()]
+        return np.ndarray((), dt, data)[()]
 
     def frombuffer(self, buf: Any, dtype: Any, shape: Any, order: Any) -> _Stub:
         """numpy's array under protocol 5: `_frombuffer(buffer, dtype, shape, order)`, the buffer in-band."""
-        dt = _built_dtype(dtype)
-        if dt.hasobject or order not in ("C", "F"):
+        dt = dtype.value if type(dtype) is _DTypeStub else None
+        if dt is None or dt.hasobject or order not in ("C", "F"):
+            dt = _built_dtype(dtype)
             raise UnsafePickleError(f"numpy _frombuffer of dtype {dt} in order {_show(order)}")
         data = buf.raw() if isinstance(buf, pickle.PickleBuffer) else buf
-        return self.stub(_Stub(self.array(data, dt, shape, order == "F")))
+        stub = _Stub(self.array(data, dt, shape, order == "F"))
+        self.stubs.append(stub)
+        return stub
 
 
 @functools.cache
@@ -365,13 +396,12 @@ def loads(data: bytes, *, allowed: Mapping[tuple[str, str], Any], what: str, max
             gc.enable()
 
 
-_COMPRESSED = {b"\xfd7zXZ\x00": lzma.LZMAFile, b"\x1f\x8b": lambda f: gzip.GzipFile(fileobj=f), b"BZh": bz2.BZ2File}
 
 
 def read_pickle_file(path: str | Path, *, allowed: Mapping[tuple[str, str], Any], what: str, max_bytes: int,
                      max_depth: int = MAX_DEPTH) -> Any:  # fmt: skip
     """`loads` of a pickle file, plain or xz / gzip / bz2 compressed (told by its magic bytes) and decompressed
-    incrementally: the file and its content are each refused past `max_bytes`. Messages start with
+    with its output capped: the file and its content are each refused past `max_bytes`. Messages start with
     "<path> (<what>)"; an OSError opening or reading the file passes through unchanged."""
     label = f"{path} ({what})"
     with open(path, "rb") as f:
@@ -381,9 +411,9 @@ def read_pickle_file(path: str | Path, *, allowed: Mapping[tuple[str, str], Any]
         f.seek(0)
         head = f.read(6)
         f.seek(0)
-        opener = next((o for magic, o in _COMPRESSED.items() if head.startswith(magic)), None)
+        reader = next((r for magic, r in _COMPRESSED.items() if head.startswith(magic)), None)
         try:
-            data = f.read() if opener is None else _read_capped(opener(f), max_bytes)
+            data = f.read() if reader is None else reader(f, max_bytes)
         except UnsafePickleError as err:
             raise UnsafePickleError(f"{label}: {err}") from None
         except (EOFError, lzma.LZMAError, zlib.error, OSError) as err:
@@ -400,3 +430,23 @@ def _read_capped(stream: BinaryIO, max_bytes: int) -> bytes:
         if len(out) > max_bytes:
             raise UnsafePickleError(f"decompresses to more than the {max_bytes} bytes allowed")
     return bytes(out)
+
+
+def _read_xz(f: BinaryIO, max_bytes: int) -> bytes:
+    """An xz file as `lzma.LZMAFile` reads it: one stream and nothing after it in one call (never more than
+    max_bytes + 1 bytes out); any other file (streams one after another, truncated, damaged) by LZMAFile."""
+    stream = lzma.LZMADecompressor()
+    try:
+        data = stream.decompress(f.read(), max_length=max_bytes + 1)
+    except lzma.LZMAError:
+        data = None
+    if data is not None and len(data) > max_bytes:
+        raise UnsafePickleError(f"decompresses to more than the {max_bytes} bytes allowed")
+    if data is not None and stream.eof and not stream.unused_data:
+        return data
+    f.seek(0)
+    return _read_capped(lzma.LZMAFile(f), max_bytes)
+
+
+_COMPRESSED = {b"\xfd7zXZ\x00": _read_xz, b"\x1f\x8b": lambda f, n: _read_capped(gzip.GzipFile(fileobj=f), n),
+               b"BZh": lambda f, n: _read_capped(bz2.BZ2File(f), n)}  # fmt: skip
