@@ -53,13 +53,15 @@ def main() -> None:
             x_t = (a * x0 + s * torch.randn(x0.shape, generator=g)).clamp(-1, 1)
             other = (a * x0.roll(1, 0) + s * torch.randn(x0.shape, generator=g)).clamp(-1, 1)
             errors = [endpoint_error(model.denormalize_traj(model.denoise(ctx, x, tt)), target) for x in (x_t, other)]
-            print(f"| {t} | {errors[0]:.2f} | {errors[1]:.2f} | {endpoint_error(model.denormalize_traj(x_t), target):.2f} |")
+            own = endpoint_error(model.denormalize_traj(x_t), target)
+            print(f"| {t} | {errors[0]:.2f} | {errors[1]:.2f} | {own:.2f} |")
         unknown = withhold_commands(batch, torch.ones(len(items), dtype=torch.bool))
         print("\n| solver steps | spread, recorded command (m) | spread, unknown command (m) |\n|---|---|---|")
         for steps in (int(s) for s in args.steps.split(",")):
             spread = []
             for b in (batch, unknown):
-                ends = model.plan(b, num_samples=8, steps=steps, generator=torch.Generator().manual_seed(1))[:, :, -1, :2]
+                plans = model.plan(b, num_samples=8, steps=steps, generator=torch.Generator().manual_seed(1))
+                ends = plans[:, :, -1, :2]
                 spread.append(float((ends[:, :, None] - ends[:, None]).norm(dim=-1).sum((1, 2)).div(8 * 7).mean()))
             print(f"| {steps} | {spread[0]:.3f} | {spread[1]:.3f} |")
 

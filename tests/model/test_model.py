@@ -429,7 +429,7 @@ def test_training_times_uniform_in_t_or_in_log_snr():
     t = model.training_times(u).double()
     assert t.min() >= cfg.t_min and t.max() <= 1 and bool((t.diff() < 0).all())  # lambda falls as t rises
     lam = model.sde.lam(t).numpy()
-    lo, hi = float(model.sde.lam(torch.tensor(1.0, dtype=torch.float64))), float(model.sde.lam(torch.tensor(cfg.t_min, dtype=torch.float64)))
+    lo, hi = (float(model.sde.lam(torch.tensor(v, dtype=torch.float64))) for v in (1.0, cfg.t_min))
     np.testing.assert_allclose(lam, lo + (hi - lo) * u.double().numpy(), atol=1e-4)  # uniform in lambda
     # a quarter of the draws where x_t is informative (t < 0.03), against 3 % of uniform ones
     assert 0.2 < float((t < 0.03).double().mean()) < 0.3
@@ -461,7 +461,7 @@ def test_preconditioning_is_the_posterior_of_a_gaussian_and_copies_x_t_at_small_
     with torch.no_grad():
         torch.testing.assert_close(model.denoise(ctx, x_t, small), x_t, atol=2e-3, rtol=0)
         plain = Mojito(MojitoConfig(**MICRO))
-        assert plain.preconditioning(small) == (0.0, 1.0, 1.0)
+        assert plain.preconditioning(small) is None
         assert bool((plain.denoise(plain.encode(example_batch(plain.config, 2, gen(0))), x_t, small) == 0).all())
     with pytest.raises(ValueError, match="sigma_data"):
         MojitoConfig(**MICRO, sigma_data=-1.0)

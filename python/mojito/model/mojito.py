@@ -268,9 +268,9 @@ class Mojito(nn.Module):
         """Predict the normalised x0 (B, 8, 3) from x_t (B, 8, 3) at times t (B,), given `encode`'s context.
         With a `sensors_out` list (full pass only), the last layer's sensor tokens (B, T_sens, C) are appended
         to it (the auxiliary BEV head reads them)."""
-        skip, scale_out, scale_in = self.preconditioning(t)
+        pre = self.preconditioning(t)
         cond = ctx.status + self.t_embed(t)  # (B, C)
-        act = self.traj_proj((scale_in * x_t).to(self.traj_proj.weight.dtype))  # (B, 8, C)
+        act = self.traj_proj((x_t if pre is None else pre[2] * x_t).to(self.traj_proj.weight.dtype))  # (B, 8, C)
         if self.config.waypoint_pos_embed:
             act = act + self.traj_pos_embed
         action_mask = None if ctx.key_valid is None else ctx.key_valid[:, None, None, :]  # (B, 1, 1, T)
@@ -279,7 +279,8 @@ class Mojito(nn.Module):
                 act = layer.action(act, cond)
                 act = layer.joint.forward_action(act, k, v, action_mask)
                 act = layer.action.ffn(act)
-            return skip * x_t + scale_out * self.final(act, cond)
+            out = self.final(act, cond)
+            return out if pre is None else pre[0] * x_t + pre[1] * out
         full_mask = self._joint_mask(ctx.key_valid, x_t.device)
         rope, lidar_mask = ctx.rope, self._lidar_mask(ctx)
         img, lid = ctx.image, ctx.lidar
@@ -296,16 +297,17 @@ class Mojito(nn.Module):
             act = layer.action.ffn(act)
         if sensors_out is not None:
             sensors_out.append(img if lid is None else torch.cat([img, lid], dim=1))
-        return skip * x_t + scale_out * self.final(act, cond)
+        out = self.final(act, cond)
+        return out if pre is None else pre[0] * x_t + pre[1] * out
 
-    def preconditioning(self, t: Tensor) -> tuple[Tensor | float, Tensor | float, Tensor | float]:
-        """(c_skip, c_out, c_in) of x0 = c_skip x_t + c_out F(c_in x_t, t), each (B, 1, 1) or 1.0: with
-        `config.sigma_data` > 0, Karras et al.'s (EDM) choice carried over to x_t = alpha x0 + sigma eps
-        (the least-squares linear estimate of x0 from x_t as the skip, unit-variance input and target for
-        F); with 0 the network's output is the x0 prediction itself (c_skip = 0, c_out = c_in = 1)."""
+    def preconditioning(self, t: Tensor) -> tuple[Tensor, Tensor, Tensor] | None:
+        """(c_skip, c_out, c_in), each (B, 1, 1), of x0 = c_skip x_t + c_out F(c_in x_t, t) with
+        `config.sigma_data` > 0: Karras et al.'s (EDM) choice carried over to x_t = alpha x0 + sigma eps (the
+        least-squares linear estimate of x0 from x_t as the skip, unit-variance input and target for F).
+        None with sigma_data 0: the network's output is the x0 prediction itself."""
         sd = self.config.sigma_data
         if sd == 0:
-            return 0.0, 1.0, 1.0
+            return None
         a, s = self.sde.alpha(t.float())[:, None, None], self.sde.sigma(t.float())[:, None, None]
         var = (a * sd) ** 2 + s**2  # of x_t
         return a * sd**2 / var, s * sd / var.sqrt(), 1 / var.sqrt()
@@ -354,8 +356,8 @@ class Mojito(nn.Module):
     def loss(self, batch: dict[str, Tensor], generator: torch.Generator | None = None) -> dict[str, Tensor]:
         """Diffusion training loss of one batch (the reference recipe).
 
-        t in [t_min, 1] per scene (`training_times`), x_t = clamp(alpha x0 + sigma eps, -1, 1) on the normalised target, the
-        network predicts x0 (in training mode without the sensors for a `sensor_dropout` fraction of scenes,
+        t in [t_min, 1] per scene (`training_times`), x_t = clamp(alpha x0 + sigma eps, -1, 1) on the normalised
+        target, the network predicts x0 (in training mode without the sensors for a `sensor_dropout` fraction of scenes,
         under the "unknown" command for a `command_dropout` fraction: `withhold_commands`, and with a
         `mirror_augment` fraction of scenes mirrored left-right: `mirror_scenes`);
         the loss compares the (linearly) de-normalised prediction with the target in metres/radians: L1 (or
