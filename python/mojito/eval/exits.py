@@ -214,7 +214,8 @@ class ExitResult:
         commanded turn lies within the 4 s horizon: the fraction of the samples that take it legally too."""
         keep = [i for i, (s, c) in enumerate(zip(self.expert, self.commands))
                 if c in EXITS and s.exits[0] == c and s.legal[0]]
-        hits = [e == self.commands[i] and ok for i in keep for e, ok in zip(self.recorded[i].exits, self.recorded[i].legal)]
+        hits = [e == self.commands[i] and ok
+                for i in keep for e, ok in zip(self.recorded[i].exits, self.recorded[i].legal)]
         return float(np.mean(hits)) if hits else float("nan")
 
     def _on_command(self, scenes: list[SceneExits]) -> float:

@@ -35,7 +35,7 @@ from mojito.report.figures import bev_grid, camera_strip, loss_curve
 from mojito.report.qualitative import capabilities_report
 from mojito.report.tables import agent_table
 from mojito.synth.splits import WorldSpec, synthesize_world
-from mojito.synth.world import WorldConfig
+from mojito.synth.world import WORLD_VERSIONS, WorldConfig
 from mojito.training import TrainConfig, train
 
 log = logging.getLogger("mojito.demo")
@@ -44,7 +44,6 @@ log = logging.getLogger("mojito.demo")
 # crossings and curves), so that a held-out set of a few logs holds enough scenes where planning matters (those
 # constant velocity fails). `--world-version v1` reproduces the runs of benchmarks/RESULTS.md made on it.
 BUSY_WORLD_KNOBS = dict(p_lead=0.8, p_stalled=0.5, p_crossing=0.7, curvy=0.9)
-WORLDS = {"v1": lambda: WorldConfig(**BUSY_WORLD_KNOBS), "v2": WorldConfig.v2}
 NAVTEST_PDMS = {"Constant velocity": 20.6, "Ego-status MLP": 65.6, "Expert (logged future)": 94.8}  # NAVSIM's ladder
 
 
@@ -74,7 +73,7 @@ class DemoConfig:
     threads: int = option(0, "torch threads; 0 = all cores, or 1 on a machine already busy (OpenMP spins when oversubscribed)")
     world: str = option("", "reuse this synthesised world (train/val/test splits) instead of writing one into --out")
     world_version: str = option("v2", "the synthetic world written: v2 (as hard to predict from the ego status as "
-                                "real roads) or v1 (the earlier, more predictable one)", choices=tuple(WORLDS))
+                                "real roads) or v1 (the earlier, more predictable one)", choices=WORLD_VERSIONS)
 
 
 def _auto_threads() -> int:
@@ -118,6 +117,11 @@ def sensor_encoders(cfg: DemoConfig) -> tuple[str, dict[str, Any]]:
     return path, about
 
 
+def demo_world(version: str) -> WorldConfig:
+    """The world the demo writes: `WorldConfig.version`, with v1 made busy (BUSY_WORLD_KNOBS) as it was."""
+    return WorldConfig.version(version, **(BUSY_WORLD_KNOBS if version == "v1" else {}))
+
+
 def run_demo(cfg: DemoConfig) -> Path:
     """Run every step; returns the path of report.md."""
     out = Path(cfg.out)
@@ -133,7 +137,7 @@ def run_demo(cfg: DemoConfig) -> Path:
     else:
         log.info("1/5 synthesising the world into %s", out / "world")
         spec = WorldSpec(train_logs=cfg.train_logs, val_logs=cfg.val_logs, test_logs=cfg.test_logs, seed=cfg.seed,
-                         width=cfg.camera_width, height=cfg.camera_height, world=WORLDS[cfg.world_version]())
+                         width=cfg.camera_width, height=cfg.camera_height, world=demo_world(cfg.world_version))
         world = synthesize_world(out / "world", spec)
     timings["synthesise world"] = time.perf_counter() - t0
 
@@ -150,8 +154,9 @@ def run_demo(cfg: DemoConfig) -> Path:
     common = dict(preset="tiny", batch_size=cfg.batch_size, lr=cfg.lr, min_lr=cfg.lr / 50, seed=cfg.seed,
                   device="cpu", log_every=10)
     mojito_cfg = TrainConfig(agent="mojito", model=dict(cfg.model), init_sensors=init_sensors, max_steps=cfg.steps,
-                             ema_decay=cfg.ema_decay, warmup_steps=max(1, cfg.steps // 20), checkpoint_every=max(1, cfg.steps // 4),
-                             eval_every=max(1, cfg.steps // 4), out=str(out / "mojito"), **common)
+                             ema_decay=cfg.ema_decay, warmup_steps=max(1, cfg.steps // 20),
+                             checkpoint_every=max(1, cfg.steps // 4), eval_every=max(1, cfg.steps // 4),
+                             out=str(out / "mojito"), **common)
     evaluator = held_out_evaluator(Split(world, "val") if cfg.val_logs else None, model_cfg, limit=48)
     mojito_run = train(mojito_cfg, train_set, val_set, evaluator=evaluator, collate_fn=collate)
     timings["train MOJITO-tiny"] = time.perf_counter() - t

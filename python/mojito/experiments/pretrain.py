@@ -82,8 +82,8 @@ def run_pretrain(cfg: PretrainConfig) -> Path:
                             eval_every=max(1, cfg.steps // 4), seed=cfg.seed, device="cpu", out=str(out / "train")),
                 train_set, val_set, collate_fn=collate)
     model = load_checkpoint_model(run.checkpoint)  # the EMA of the weights
-    about = {"command": "mojito pretrain", **asdict(cfg), "world_version": None if cfg.world else "v2", "train_scenes": len(train_set),
-             "seconds": round(time.perf_counter() - t0)}
+    about = {"command": "mojito pretrain", **asdict(cfg), "world_version": None if cfg.world else "v2",
+             "train_scenes": len(train_set), "seconds": round(time.perf_counter() - t0)}
     about.pop("out")
     save_sensor_encoders(model, target, about)
     log.info("sensor encoders: %s (%.1f MB)", target, target.stat().st_size / 1e6)

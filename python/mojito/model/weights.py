@@ -243,15 +243,16 @@ def _plain(config: object) -> dict[str, object]:
 
 
 def save_sensor_encoders(model: Mojito, path: str | Path, about: dict[str, object]) -> Path:
-    """Write the model's sensor encoders (floating tensors as float16; `load_sensor_encoders` reads them back) with its config and
-    `about` (how they were made: command, seed, data). Never replaces an existing file."""
+    """Write the model's sensor encoders (floating tensors as float16; `load_sensor_encoders` reads them back)
+    with its config and `about` (how they were made: command, seed, data). Never replaces an existing file."""
     path = Path(path)
     if path.exists():
         raise ValueError(f"{path} exists; choose another file (sensor encoders are never overwritten)")
     state = dict(model.named_parameters()) | dict(model.named_buffers())
     tensors = {n: state[n].detach().to("cpu", torch.float16 if state[n].is_floating_point() else state[n].dtype).clone()
                for n in sensor_tensor_names(model)}
-    torch.save({"format": SENSOR_ENCODERS_FORMAT, "config": _plain(model.config), "about": dict(about), "tensors": tensors}, path)
+    torch.save({"format": SENSOR_ENCODERS_FORMAT, "config": _plain(model.config), "about": dict(about),
+                "tensors": tensors}, path)
     return path
 
 
@@ -295,8 +296,8 @@ def load_sensor_encoders(model: Mojito, path: str | Path) -> LoadReport:
                                             "num_pillars", "points_per_pillar", "point_features", "pointnet_dims",
                                             "lidar_pos_hidden", "modalities", "bev_grid", "bev_patch")
                                 if saved.get(k) != mine.get(k))
-                raise ValueError(f"{path}: {key} has shape {tuple(value.shape)}, the model's {tuple(ld.params[key].shape)}"
-                                 f" (config fields that differ: {differ or 'none'})")
+                raise ValueError(f"{path}: {key} has shape {tuple(value.shape)}, the model's "
+                                 f"{tuple(ld.params[key].shape)} (config fields that differ: {differ or 'none'})")
             ld.copy(key, value, key)
         elif key.startswith("bev_head."):
             ld.skip(key, "the model has no BEV head (bev_weight 0)")
