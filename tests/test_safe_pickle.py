@@ -63,23 +63,6 @@ def _same(mine, ref) -> None:
         assert mine == ref
 
 
-def _no_stubs(obj, seen: set | None = None) -> None:
-    """No stub of the loader is left in `obj` (its containers and object arrays walked)."""
-    seen = set() if seen is None else seen
-    if id(obj) in seen:
-        return
-    seen.add(id(obj))
-    assert not isinstance(obj, P._Stub)
-    if isinstance(obj, dict):
-        children = obj.values()
-    elif isinstance(obj, np.ndarray) and obj.dtype.hasobject:
-        children = obj.flat
-    else:
-        children = obj if isinstance(obj, (list, tuple)) else ()
-    for v in children:
-        _no_stubs(v, seen)
-
-
 def _arrays() -> list[np.ndarray]:
     """Every dtype and byte order: C, Fortran, non-contiguous, transposed, 0-d and empty."""
     out, base = [], np.arange(12).reshape(3, 4) - 6
@@ -103,7 +86,6 @@ def test_arrays_of_every_dtype_and_layout_round_trip(protocol: int) -> None:
     data = pickle.dumps(_arrays(), protocol=protocol)
     mine = _load(data)
     _same(mine, pickle.loads(data))
-    _no_stubs(mine)
 
 
 @pytest.mark.parametrize("protocol", PROTOCOLS)
@@ -123,9 +105,42 @@ def test_object_arrays_scalars_and_containers_round_trip(protocol: int) -> None:
     data = pickle.dumps(value, protocol=protocol)
     mine = _load(data)
     _same(mine, pickle.loads(data))
-    _no_stubs(mine)
     nested = mine["nested"]
     assert nested[1] is nested[0][0] is nested[0][1]["again"]  # one array, as pickled
+
+
+_PLAIN = {"ints": [0, 1, -1, 255, 256, 65535, -(2**31), 2**31, 2**63, -(2**64) - 1, 10**40], "bools": [True, False],
+          "floats": [0.0, -0.0, 1.5, -1e300, float("inf")], "text": ["", "a", "é\u20ac\U0001f600", "\n\\'\""],
+          "bytes": [b"", b"\x00\xff"], "tuples": [(), (1,), (1, 2), (1, 2, 3), (1, 2, 3, 4), ((1,), ((2,),))],
+          "none": None, "nested": {"k": [{"x": (1, [2])}], 3: {4: 5}}, "sets": [set(), {1, 2}, frozenset({(1, 2)})]}
+
+
+@pytest.mark.parametrize("protocol", (0, 1, 2, 3, 4, 5))
+def test_every_opcode_pythons_picklers_write_loads_as_pickle_does(protocol: int) -> None:
+    """Plain data at every protocol (0 and 1, the text and early binary opcodes, behind a protocol 2 header as a
+    protocol 2 stream may hold them), shared and cyclic references included: equal to `pickle.loads`."""
+    cyclic: list = [1]
+    cyclic.append(cyclic)
+    value = {**_PLAIN, "shared": [_PLAIN["tuples"]] * 3, "cyclic": cyclic}
+    data = pickle.dumps(value, protocol=protocol)
+    data = data if protocol >= 2 else b"\x80\x02" + data
+    builtins = {(m, n): t for m in ("builtins", "__builtin__") for n, t in (("set", set), ("frozenset", frozenset))}
+    mine, ref = _load(data, builtins), pickle.loads(data)
+    assert mine["cyclic"][1] is mine["cyclic"] and mine["shared"][0] is mine["shared"][2]
+    del mine["cyclic"], ref["cyclic"]
+    assert mine == ref and repr(mine) == repr(ref)
+
+
+def test_python2_strings_and_old_style_instances() -> None:
+    """SHORT_BINSTRING, BINSTRING and STRING (Python 2's str, read as ASCII text as CPython does); INST and OBJ
+    of an allowed callable; a class named by INST without arguments is made by its __new__."""
+    for data in (b"\x80\x02U\x03abc.", b"\x80\x02T\x03\x00\x00\x00abc.", b"\x80\x02S'a\\nb'\n.",
+                 b"\x80\x02(C\x02abihelpers\nparse\n.", b"\x80\x02(chelpers\nparse\nC\x02abo.",
+                 b"\x80\x02(ccollections\nOrderedDict\no.", b"\x80\x02(icollections\nOrderedDict\n."):  # fmt: skip
+        allowed = {("helpers", "parse"): _parse, ("collections", "OrderedDict"): collections.OrderedDict}
+        assert _load(data, allowed) == pickle.loads(data.replace(b"helpers\nparse", b"builtins\nbytes")), data
+    with pytest.raises(ValueError, match="malformed"):
+        _load(b"\x80\x02U\x02\xc3\xa9.")  # not ASCII
 
 
 def _numpy1(data: bytes) -> bytes:
@@ -320,6 +335,9 @@ def test_the_allow_list_cannot_replace_numpy_builders() -> None:
     (_pickle(_frombuffer(b"\0" * 8, F8, (2,))), "not the 16 bytes"),
     (_pickle(_frombuffer(b"\0" * 8, OBJ, (1,))), "_frombuffer of dtype object"),
     (_pickle(_frombuffer(b"\0" * 8, F8, (1,), "K")), "order"),
+    (_pickle(_reconstruct(None), b"2", _array_state((1,), F8, _p(b"\0" * 8)), b"b"), "before its BUILD state"),  # DUP
+    (_pickle(_reconstruct(None), b"r2\x00\x00\x00j2\x00\x00\x00", _array_state((1,), F8, _p(b"\0" * 8)), b"b"), "before its BUILD"),
+    (_pickle(b"}", _global("numpy", "dtype"), _p(("f8", False, True)), b"R", _p(1), b"s"), "before its BUILD"),
     (_pickle(_global("numpy.core.multiarray", "scalar"), b"(", OBJ, _p(b"A" * 8), b"tR"), "scalar of dtype object"),
     (_pickle(_global("numpy.core.multiarray", "scalar"), b"(", F8, _p(b"A" * 7), b"tR"), "not 8 bytes"),
     (_pickle(_global("numpy.core.multiarray", "scalar"), b"(", _p("f8"), _p(b"A" * 8), b"tR"), "expected a numpy"),
@@ -351,13 +369,17 @@ def _scalar(dtype_ops: bytes, data: bytes) -> bytes:
 _F4 = _dtype_ops("f4", (3, "<", None, None, None, -1, -1, 0))
 
 
+_INT_AND_FLOAT = [f"{o}{d}" for d in "i1 u1 i2 u2 i4 u4 i8 u8 f2 f4 f8".split()
+                  for o in (("|",) if d in ("i1", "u1") else ("<", ">"))]  # fmt: skip
+
+
 @pytest.mark.parametrize("protocol", PROTOCOLS)
 def test_scalars_of_one_memoised_dtype_are_bit_identical(protocol: int) -> None:
     """Hundreds of scalars sharing one pickled dtype (the struct-unpacked path of each integer and float dtype,
     NaN payloads, infinities, signed zeros and subnormals through numpy's) are numpy's own, bit for bit."""
     rng = np.random.default_rng(7)
     special = [0.0, -0.0, np.inf, -np.inf, np.nan, 5e-324, 1e-45, 6e-8]
-    for key in P._UNPACK:
+    for key in _INT_AND_FLOAT:
         dt = np.dtype(key)
         raw = [rng.bytes(dt.itemsize) for _ in range(300)]
         if dt.kind == "f":
@@ -406,14 +428,15 @@ def test_1d_arrays_of_every_dtype_round_trip(protocol: int) -> None:
     _same(_load(data), pickle.loads(data))
 
 
-def test_placements_no_swap_can_reach_are_refused() -> None:
+def test_cycles_load_as_pickle_does_and_an_array_in_itself_is_refused() -> None:
     cycle = ([], np.arange(3.0))
     cycle[0].append(cycle)  # a tuple that holds an array and reaches itself
+    loaded = _load(pickle.dumps(cycle, protocol=5))
+    assert loaded[0][0] is loaded and type(loaded[1]) is np.ndarray
     selfish = np.empty(1, dtype=object)
-    selfish[0] = selfish
-    for value, match in ((cycle, "cannot be swapped"), (selfish, "contains itself")):
-        with pytest.raises(UnsafePickleError, match=match):
-            _load(pickle.dumps(value, protocol=5))
+    selfish[0] = selfish  # its BUILD state holds the array still waiting for it
+    with pytest.raises(UnsafePickleError, match="used before its BUILD state"):
+        _load(pickle.dumps(selfish, protocol=5))
     with pytest.raises(ValueError, match="unhashable"):  # an array as a dict key
         _load(_pickle(b"}", _frombuffer(b"\0" * 8, F8, (1,)), _p(1), b"s"))
 
@@ -434,8 +457,8 @@ def test_arrays_inside_the_callers_stand_ins_are_swapped() -> None:
 
 
 def test_a_pickle_cannot_change_an_allowed_class_or_function_for_later_loads() -> None:
-    """BUILD aimed at a global sets its attributes (today's cache reader keeps a `SemanticMapLayer.value` so set
-    for every later file): refused, and put back."""
+    """BUILD aimed at a global would set its attributes (a cache reader would keep a `SemanticMapLayer.value` so
+    set for every later file): refused before anything is set."""
     allowed = {(c.__module__, c.__qualname__): c for c in (_Slots, _Attrs)}
     allowed[("helpers", "parse")] = _parse
     cls = _global(_Slots.__module__, "_Slots")
@@ -444,10 +467,10 @@ def test_a_pickle_cannot_change_an_allowed_class_or_function_for_later_loads() -
                _global("helpers", "parse") + _p((None, {"__defaults__": (1,)})) + b"b",
                _global("numpy.core.multiarray", "scalar") + _p({"x": 1}) + b"b"]  # fmt: skip
     for attack in attacks:
-        with pytest.raises(UnsafePickleError, match="sets attributes of .* \\(restored\\)"):
+        with pytest.raises(UnsafePickleError, match="BUILD aimed at .*a global"):
             _load(_pickle(attack, b"0", cls, _p((7,)), b"R"), allowed)
     assert "value" not in vars(_Slots) and _Slots.__name__ == "_Slots" and _parse.__dict__ == {}
-    assert _parse.__defaults__ is None and P._Loader.scalar.__dict__ == {}
+    assert _parse.__defaults__ is None
     assert _load(_pickle(cls, _p((7,)), b"R"), allowed).args == (7,)
 
 
@@ -494,15 +517,21 @@ def test_the_array_budget_counts_every_array_built() -> None:
         _load(pickle.dumps(list(range(100)), protocol=5), max_bytes=100)
 
 
-def test_deep_nesting_is_refused() -> None:
-    deep = b"\x80\x05" + b"]" * 100_000 + b"a" * 99_999 + b"."  # 10**5 lists, each in the previous one
-    with pytest.raises(UnsafePickleError, match="deeper than 100 levels"):
-        _load(deep)
-    with pytest.raises(ValueError, match="RecursionError"):
-        _load(deep, max_depth=10**6)
+def test_deep_tuples_and_object_arrays_are_refused_deep_lists_load() -> None:
     tuples = b"\x80\x05" + b"(" * 5000 + b"t" * 5000 + b"."
     with pytest.raises(UnsafePickleError, match="deeper than 20 levels"):
         _load(tuples, max_depth=20)
+    nested = np.empty(1, dtype=object)
+    for _ in range(30):  # object arrays, each the one element of the next
+        outer = np.empty(1, dtype=object)
+        outer[0], nested = nested, outer
+    with pytest.raises(UnsafePickleError, match="object arrays nested deeper than 20 levels"):
+        _load(pickle.dumps(nested, protocol=5), max_depth=20)
+    assert _load(pickle.dumps(nested, protocol=5))[0][0].shape == (1,)
+    deep = b"\x80\x05" + b"]" * 100_000 + b"a" * 99_999 + b"."  # 10**5 lists, each in the previous one
+    value = _load(deep)
+    for _ in range(10):
+        (value,) = value
     assert _load(pickle.dumps([[[[np.arange(2)]]]], protocol=5), max_depth=4)[0][0][0][0].shape == (2,)
 
 
@@ -625,7 +654,6 @@ def test_official_caches_load_with_real_arrays_and_give_their_scenes(shared: Pat
     assert len(files) == 96
     for f in files:
         mine = read_pickle_file(f, allowed=allowed, what="NAVSIM metric cache", max_bytes=64 << 20)
-        _no_stubs(mine)
         _same_scene(scene_from_cache(mine, str(f)), load_metric_cache(f))
 
 
@@ -779,52 +807,27 @@ def test_the_scan_takes_bytes_only() -> None:
     assert _load(bytearray(_pickle(_p(1)))) == 1  # (loads copies other buffers into bytes first)
 
 
-def test_the_swap_skips_exact_numpy_scalars_only() -> None:
-    """numpy scalars (exact types) are leaves of the swap; a stub beside them, or in an instance of a subclass
-    of one, is still reached."""
-    from mojito import _core
-
-    class Float(np.float64):
-        __slots__ = ("held",)
-
-    stub, holder = P._Stub(np.arange(2.0)), Float(1.5)
-    holder.held = P._Stub(np.arange(3.0))
-    out = _core.swap_stubs([np.float64(1), stub, np.str_("a"), holder], P._Stub, {Float: (("held",), False)},
-                           P._SCALARS, UnsafePickleError, 10)  # fmt: skip
-    assert type(out[0]) is np.float64 and type(out[1]) is np.ndarray and out[2] == "a"
-    assert out[3] is holder and type(holder.held) is np.ndarray
-    with pytest.raises(TypeError, match="non-type"):
-        _core.swap_stubs([], P._Stub, {}, (np.float64, 1), UnsafePickleError, 10)
-    assert P._SCALARS[0] is np.float64 and {np.dtype(d).type for d in P._NUMERIC} < set(P._SCALARS)
-
-
-# -- numpy scalars are returned as they are: numpy's BUILD on them is a no-op -------------------------------
-
-
-def test_numpy_ignores_a_build_state_given_to_a_scalar() -> None:
-    """`numpy.generic.__setstate__` ignores its argument (numpy/_core/src/multiarray/scalartypes.c.src,
-    gentype_setstate): the loader returns numpy scalars themselves, so a BUILD aimed at one must stay a no-op."""
-    for d in DTYPES:
-        dt = np.dtype(d)
-        s = dt.type("ab" if dt.kind in "US" else 7)
-        before = s.tobytes()
-        for state in (None, (1, (10**6,), dt, False, b""), {"x": 1}, (3, "|", None, None, None, 8, 8, 0)):
-            assert s.__setstate__(state) is None
-        assert type(s).__setstate__ is np.generic.__setstate__ and s.tobytes() == before
-
-
 def _in_itself() -> np.ndarray:
     a = np.empty(1, dtype=object)
     a[0] = [a]
     return a
 
 
+def _object_array_chain(n: int) -> bytes:
+    """n object arrays, each the one element of the next (memo indices from 32, clear of those `_p` puts)."""
+    put, get = (lambda k: b"r" + struct.pack("<I", 32 + k)), (lambda k: b"j" + struct.pack("<I", 32 + k))
+    ops = [OBJ, put(0), b"0", _reconstruct(_array_state((0,), get(0), _p([]))), put(1), b"0"]
+    for k in range(1, n):  # the k+1-th array holds [the k-th]
+        ops += [_reconstruct(_array_state((1,), get(0), b"]" + get(k) + b"a")), put(k + 1), b"0"]
+    return _pickle(*ops, get(n))
+
+
 _SCALAR = _global("numpy.core.multiarray", "scalar") + b"(" + F8 + _p(struct.pack("<d", 2.5)) + b"tR"
 
 # The cases of this loader's own code paths (the scan, the swap, the scalars), each in its own process
 HOSTILE = {
-    "scalar_build": (_pickle(_SCALAR, _p((1, (10**6,), b"x" * 8, False, [1])), b"b"), b"loaded"),
-    "scalar_build_dict": (_pickle(_SCALAR, _p({"real": 1}), b"b"), b"loaded"),
+    "scalar_build": (_pickle(_SCALAR, _p((1, (10**6,), b"x" * 8, False, [1])), b"b"), b"takes none"),
+    "scalar_build_dict": (_pickle(_SCALAR, _p({"real": 1}), b"b"), b"takes none"),
     "frombuffer_build": (_pickle(_frombuffer(b"\0" * 8, F8, (1,)), _array_state((10**6,), OBJ, _p([1])), b"b"),
                          b"takes none"),  # fmt: skip
     "second_build": (_pickle(_reconstruct(_array_state((1,), OBJ, _p([1]))), _array_state((10**6,), OBJ, _p([1])),
@@ -832,13 +835,23 @@ HOSTILE = {
     "object_dtype_with_bytes": (_pickle(_reconstruct(_array_state((10**6,), OBJ, _p(b"\0" * 8)))),
                                 b"one object per element"),  # fmt: skip
     "numeric_dtype_with_list": (_pickle(_reconstruct(_array_state((2,), F8, _p([1.0, 2.0])))), b"not the 16 bytes"),
-    "dtype_in_result": (_pickle(b"]", F8, b"a"), b"loaded"),  # swapped for its np.dtype
-    "dtype_in_a_set": (_pickle(b"\x8f(", F8, b"\x90"), b"unhashable"),
+    "dtype_in_result": (_pickle(b"]", F8, b"a"), b"loaded"),  # a complete np.dtype
+    "dtype_in_a_set": (_pickle(b"\x8f(", F8, b"\x90"), b"loaded"),
+    "dtype_waiting_in_a_set": (_pickle(b"\x8f(", _global("numpy", "dtype"), _p(("f8", False, True)), b"R\x90"),
+                               b"before its BUILD state"),  # fmt: skip
     "stub_without_state_in_a_slot": (_pickle(_global("nuplan.common.actor_state.vehicle_parameters",
                                                      "VehicleParameters"), b"(", _reconstruct(None), b"tR"),
-                                     b"never got its BUILD state", "cache"),  # fmt: skip
-    "object_array_in_itself_via_a_list": (pickle.dumps(_in_itself(), protocol=5), b"contains itself"),
+                                     b"before its BUILD state", "cache"),  # fmt: skip
+    "object_array_in_itself_via_a_list": (pickle.dumps(_in_itself(), protocol=5), b"before its BUILD state"),
     "deep_tuples": (b"\x80\x05" + b"(" * 50_000 + b"t" * 50_000 + b".", b"deeper than"),
+    # a 300,000-deep tuple as a dict key or set member: CPython's unpickler hashes it by C recursion (SIGSEGV)
+    "deep_tuple_key": (b"\x80\x05}" + b")" + b"\x85" * 300_000 + b"Ns.", b"deeper than"),
+    "deep_tuple_in_a_set": (b"\x80\x05\x8f(" + b")" + b"\x85" * 300_000 + b"\x90.", b"deeper than"),
+    # 10**5 object arrays, each the one element of the next: numpy frees them by C recursion
+    "object_array_chain": (_object_array_chain(100_000), b"object arrays nested deeper than"),
+    # SETITEM on an array: CPython's unpickler runs `array[key] = value` on whatever is below
+    "setitem_on_an_array": (_pickle(_frombuffer(b"\0" * 8, F8, (1,)), _p(0), _p(1.0), b"s"), b"not a dict"),
+    "append_to_a_dict": (_pickle(b"}", _p(1), b"a"), b"not a list"),
     "huge_length": (b"\x80\x05\x8e" + b"\xff" * 8 + b".", b"truncated"),
     "huge_put": (b"\x80\x02]p" + b"9" * 10_000 + b"\n.", b"memo index past its offset"),
 }
@@ -852,7 +865,9 @@ def test_hostile_cases_of_the_scan_swap_and_scalars_in_a_limited_process(name: s
     assert b"MemoryError" not in proc.stdout
 
 
-def test_a_build_on_a_scalar_leaves_it_as_it_was() -> None:
-    assert _load(HOSTILE["scalar_build"][0]) == np.float64(2.5)
+def test_numpy_objects_take_no_build_and_complete_ones_are_values() -> None:
+    for target in (_SCALAR, _frombuffer(b"\0" * 8, F8, (1,))):
+        with pytest.raises(UnsafePickleError, match="takes none"):
+            _load(_pickle(target, _p({"x": 1}), b"b"))
     value = _load(_pickle(b"]", _SCALAR, b"a", F8, b"a"))
     _same(value, [np.float64(2.5), np.dtype("f8")])
