@@ -103,3 +103,11 @@ def test_a_short_run_finds_nothing(tmp_path, name, n, accepted):
     report = fuzz(name, n, seed=2026, jobs=2, batch=100, out_dir=tmp_path)
     assert report.inputs >= n and not report.findings, [f.detail for f in report.findings]
     assert report.returned >= accepted  # the inputs reach the code under test, not only its argument checks
+
+
+def test_a_short_run_on_the_official_caches_decompressed_finds_nothing(shared, tmp_path):
+    """Mutants of the official metric caches as plain pickles reach the unpickler (most xz mutants stop at the
+    checksum): each loads or is refused."""
+    report = fuzz("metric_cache_pickle", 300, seed=2026, jobs=2, batch=100, out_dir=tmp_path)
+    assert report.inputs >= 300 and not report.findings, [f.detail for f in report.findings]
+    assert report.returned >= 10

@@ -3,13 +3,16 @@ our scene files.
 
 Each reader must return what it promises or raise ValueError/TypeError (UnsafePickleError is a ValueError).
 Seeds: files the package writes itself (logs as OpenScene pickles them, submissions in both formats, scene
-files); the official metric caches of the shared NAVSIM vectors when present."""
+files); the official metric caches of the shared NAVSIM vectors when present, as they are and decompressed."""
 
 from __future__ import annotations
 
 import io
+import lzma
 import pickle
+import tempfile
 import zipfile
+from pathlib import Path
 
 import numpy as np
 
@@ -108,9 +111,25 @@ def _official_caches() -> list:
     return sorted((root / "navsim_vectors").glob("v[12]/*.pkl"))[:12] if root else []
 
 
+def _official_caches_decompressed() -> list:
+    """The official caches as plain pickles (the reader takes those too), so that mutations reach the unpickler
+    rather than the xz layer, whose checksum refuses nearly every mutant."""
+    folder = Path(tempfile.gettempdir()) / "mojito-fuzz-plain-caches"
+    folder.mkdir(exist_ok=True)
+    out = []
+    for path in _official_caches():
+        plain = folder / f"{path.parent.name}_{path.name}"
+        if not plain.is_file():
+            plain.write_bytes(lzma.decompress(path.read_bytes()))
+        out.append(plain)
+    return out
+
+
 TARGETS = [
     Target(name="metric_cache", run=_metric_cache, seeds=lambda: {}, external_seeds=_official_caches,
            dictionary=PICKLE_WORDS, max_size=1 << 18),
+    Target(name="metric_cache_pickle", run=_metric_cache, seeds=lambda: {},
+           external_seeds=_official_caches_decompressed, dictionary=PICKLE_WORDS, max_size=1 << 19),
     Target(name="openscene_log", run=_log, seeds=_log_seeds, dictionary=PICKLE_WORDS, max_size=1 << 14),
     Target(name="submission", run=_submission, seeds=_submission_seeds, dictionary=PICKLE_WORDS, max_size=1 << 14),
     Target(name="scene_file", run=_scene_file, seeds=_scene_seeds, dictionary=(b"PK\x03\x04", b"header.json",
