@@ -49,7 +49,7 @@ from mojito import _core
 
 __all__ = ["MAX_DEPTH", "UnsafePickleError", "loads", "read_pickle_file"]
 
-MAX_DEPTH = 100  # tuples within tuples (an official metric cache: 3), object arrays within object arrays
+MAX_DEPTH = 100  # tuples within tuples (an official metric cache has none), object arrays within object arrays
 # the globals the machine builds itself, which a caller's table may not name
 _BUILT = frozenset([("numpy", "dtype"), ("numpy", "ndarray"), ("_codecs", "encode"), ("builtins", "bytes"),
                     ("__builtin__", "bytes")] + [(f"{core}.{module}", name) for core in ("numpy.core", "numpy._core")
