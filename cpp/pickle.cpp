@@ -312,8 +312,7 @@ class Machine {
           break;
         }
         case 'e': {  // APPENDS
-          const std::size_t k = pop_mark();
-          if (k == 0 || k <= fence()) malformed("unpickling stack underflow");
+          const std::size_t k = target_mark();
           append_to(stack_[k - 1].obj, k);
           break;
         }
@@ -323,14 +322,12 @@ class Machine {
           break;
         }
         case 'u': {  // SETITEMS
-          const std::size_t k = pop_mark();
-          if (k == 0 || k <= fence()) malformed("unpickling stack underflow");
+          const std::size_t k = target_mark();
           set_items(stack_[k - 1].obj, k);
           break;
         }
         case 0x90: {  // ADDITEMS
-          const std::size_t k = pop_mark();
-          if (k == 0 || k <= fence()) malformed("unpickling stack underflow");
+          const std::size_t k = target_mark();
           add_items(stack_[k - 1].obj, k);
           break;
         }
@@ -488,6 +485,12 @@ class Machine {
     if (marks_.empty()) malformed("could not find MARK");
     const std::size_t k = marks_.back();
     marks_.pop_back();
+    return k;
+  }
+  /// The mark of APPENDS, SETITEMS and ADDITEMS, whose target is the slot below it (above the mark before).
+  std::size_t target_mark() {
+    const std::size_t k = pop_mark();
+    if (k == 0 || k <= fence()) malformed("unpickling stack underflow");
     return k;
   }
   /// Whether a slot holds a numpy object still waiting for its BUILD state.
