@@ -1,10 +1,11 @@
-"""mojito.safe_pickle, the one restricted unpickler of metric caches, logs and submissions.
+"""mojito.safe_pickle, the one restricted unpickler (mojito's own pickle machine) of metric caches, logs and
+submissions.
 
 Round trips against `pickle.loads` of trusted data (every supported dtype, byte order and layout, scalars,
 object arrays, protocols 2 to 5, numpy 1 and numpy 2 module paths); each hostile reproducer in its own
 subprocess under a 3 GiB address-space limit, which must end normally with a ValueError (and, as a control,
-does not through plain `pickle.loads`); bounds; and every official metric cache loaded bit-identically to
-today's reader.
+does not through plain `pickle.loads`); bounds; and every official metric cache loaded as CPython's
+unpickler with numpy's own reconstructors reads it.
 """
 
 from __future__ import annotations
@@ -12,6 +13,7 @@ from __future__ import annotations
 import bz2
 import collections
 import gzip
+import io
 import json
 import lzma
 import os
@@ -20,6 +22,7 @@ import pickletools
 import struct
 import subprocess
 import sys
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -59,6 +62,8 @@ def _same(mine, ref) -> None:
         assert len(mine) == len(ref)
         for a, b in zip(mine, ref):
             _same(a, b)
+    elif hasattr(ref, "_args"):  # a stand-in that keeps its REDUCE arguments
+        _same(mine._args, ref._args)
     else:
         assert mine == ref
 
@@ -336,7 +341,8 @@ def test_the_allow_list_cannot_replace_numpy_builders() -> None:
     (_pickle(_frombuffer(b"\0" * 8, OBJ, (1,))), "_frombuffer of dtype object"),
     (_pickle(_frombuffer(b"\0" * 8, F8, (1,), "K")), "order"),
     (_pickle(_reconstruct(None), b"2", _array_state((1,), F8, _p(b"\0" * 8)), b"b"), "before its BUILD state"),  # DUP
-    (_pickle(_reconstruct(None), b"r2\x00\x00\x00j2\x00\x00\x00", _array_state((1,), F8, _p(b"\0" * 8)), b"b"), "before its BUILD"),
+    (_pickle(_reconstruct(None), b"r2\x00\x00\x00j2\x00\x00\x00", _array_state((1,), F8, _p(b"\0" * 8)), b"b"),
+     "before its BUILD"),  # a memo copy
     (_pickle(b"}", _global("numpy", "dtype"), _p(("f8", False, True)), b"R", _p(1), b"s"), "before its BUILD"),
     (_pickle(_global("numpy.core.multiarray", "scalar"), b"(", OBJ, _p(b"A" * 8), b"tR"), "scalar of dtype object"),
     (_pickle(_global("numpy.core.multiarray", "scalar"), b"(", F8, _p(b"A" * 7), b"tR"), "not 8 bytes"),
@@ -441,7 +447,7 @@ def test_cycles_load_as_pickle_does_and_an_array_in_itself_is_refused() -> None:
         _load(_pickle(b"}", _frombuffer(b"\0" * 8, F8, (1,)), _p(1), b"s"))
 
 
-def test_arrays_inside_the_callers_stand_ins_are_swapped() -> None:
+def test_arrays_inside_the_callers_stand_ins_are_real_arrays() -> None:
     """Stand-ins as the readers use them: REDUCE arguments in __slots__, a NEWOBJ + BUILD __dict__, records that
     are dict / list subclasses; the arrays in them are real arrays after the load."""
     value = (_Slots(np.arange(2), [np.float32(1)]), _Attrs(np.arange(3.0)), _Record(a=np.int8(5)),
@@ -643,9 +649,19 @@ def _same_scene(mine, ref) -> None:
         assert mine == ref
 
 
-def test_official_caches_load_with_real_arrays_and_give_their_scenes(shared: Path) -> None:
-    """Every official cache: no stub left in the object graph, and the package's reader (this module under
-    the cache's allow-list) gives the scene converted from the graph read here."""
+class _TrustedUnpickler(pickle.Unpickler):
+    """CPython's unpickler with numpy's own reconstructors and the cache reader's stand-ins: the reference for
+    trusted files."""
+
+    def find_class(self, module: str, name: str):
+        with warnings.catch_warnings():  # (numpy 2 warns of the numpy 1 paths that v1.1 caches name)
+            warnings.simplefilter("ignore", DeprecationWarning)
+            return cache_allowed().get((module, name)) or super().find_class(module, name)
+
+
+def test_official_caches_load_as_cpythons_unpickler_reads_them_and_give_their_scenes(shared: Path) -> None:
+    """Every official cache: the object graph equals what CPython's unpickler builds from the same (trusted)
+    file with numpy's own reconstructors, and the package's reader gives the scene converted from it."""
     from mojito.scoring import load_metric_cache
     from mojito.scoring.metric_cache.convert import scene_from_cache
 
@@ -654,6 +670,7 @@ def test_official_caches_load_with_real_arrays_and_give_their_scenes(shared: Pat
     assert len(files) == 96
     for f in files:
         mine = read_pickle_file(f, allowed=allowed, what="NAVSIM metric cache", max_bytes=64 << 20)
+        _same(mine, _TrustedUnpickler(io.BytesIO(lzma.decompress(f.read_bytes()))).load())
         _same_scene(scene_from_cache(mine, str(f)), load_metric_cache(f))
 
 
@@ -824,7 +841,7 @@ def _object_array_chain(n: int) -> bytes:
 
 _SCALAR = _global("numpy.core.multiarray", "scalar") + b"(" + F8 + _p(struct.pack("<d", 2.5)) + b"tR"
 
-# The cases of this loader's own code paths (the scan, the swap, the scalars), each in its own process
+# The cases of this loader's own code paths (the scan, the machine, the scalars), each in its own process
 HOSTILE = {
     "scalar_build": (_pickle(_SCALAR, _p((1, (10**6,), b"x" * 8, False, [1])), b"b"), b"takes none"),
     "scalar_build_dict": (_pickle(_SCALAR, _p({"real": 1}), b"b"), b"takes none"),
@@ -858,7 +875,7 @@ HOSTILE = {
 
 
 @pytest.mark.parametrize("name", sorted(HOSTILE))
-def test_hostile_cases_of_the_scan_swap_and_scalars_in_a_limited_process(name: str) -> None:
+def test_hostile_cases_of_the_scan_machine_and_scalars_in_a_limited_process(name: str) -> None:
     data, expected, *mode = HOSTILE[name]
     proc = _child(data, *mode)
     assert proc.returncode == 0 and expected in proc.stdout, (proc.returncode, proc.stdout, proc.stderr[-2000:])
