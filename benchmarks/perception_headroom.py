@@ -1,6 +1,8 @@
 """How many PDMS points can perception add on a world? Privileged ego-status MLPs, and sensor probes.
 
     python benchmarks/perception_headroom.py --train-world runs/demo/world --test-world runs/demo/world [--probe]
+    python benchmarks/perception_headroom.py ... --probe-only --lidar-x-range 0 64 --lidar-y-range -32 32 \
+        --num-pillars 256 --point-features dx dy z c3
 
 Oracle part: NAVSIM's ego-status MLP (3 x 512, ReLU, L1 on the 8 x 3 plan; the demo's schedule: 1500 steps
 at batch 16, lr 1e-3 with warm-up and cosine to 2e-5) is trained again with extra inputs read from each
@@ -12,7 +14,9 @@ this kind gains from perceiving that fact perfectly, on that much training data.
 Probe part (--probe): can the camera strip, or the LiDAR pillars, tell where the route goes? A small CNN (or a
 PointNet over the pillars) regresses the route points 10-40 m ahead from that sensor and the status; its
 held-out error is compared with an MLP on the status alone. Error below the status-only one means the
-sensor's road cue transfers to unseen logs.
+sensor's road cue transfers to unseen logs. The LiDAR probe reads the tiny model's pillars unless a --lidar-*,
+--num-pillars, --points-per-pillar or --point-features option asks for other ones: those are grouped for the
+probe alone from each scene's raw cloud (x, y, z, intensity, ring, lidar id; feature c3 is the intensity).
 """
 
 from __future__ import annotations
@@ -26,10 +30,12 @@ import torch
 from torch import nn
 
 from mojito.agents import ConstantVelocityAgent
+from mojito.data.features import FeatureConfig, scene_seed
 from mojito.data.split import Split
 from mojito.eval.evaluate import EvalResult, evaluate, hard_subset, score_plans, subset
 from mojito.eval.scenes import EvalScene, eval_scenes
 from mojito.geometry import to_local
+from mojito.lidar import pillar_group
 from mojito.model import MojitoConfig
 from mojito.training import TrainConfig, lr_at
 
@@ -42,6 +48,7 @@ FACTS = {  # name -> inputs it adds
 }
 ROUTE_DISTANCES = {"route": (5, 10, 15, 20, 30, 40), "route_near": (5, 10, 15, 20), "route_far": (30, 40)}
 PROBE_DISTANCES = (10, 20, 30, 40)
+PROBE_SENSORS = ("none", "camera", "lidar")
 NONE = 3.0  # "nothing within 60 m": the normalised distance of an absent object
 COLUMNS = ("NC", "v1_no_at_fault_collisions"), ("DAC", "v1_drivable_area_compliance"), \
     ("TTC", "v1_time_to_collision_within_bound"), ("EP", "v1_ego_progress"), ("PDMS", "v1_score")
@@ -160,7 +167,8 @@ class RouteProbe(nn.Module):
     """Route points from the status and one sensor: the camera strip (4 stride-2 conv layers), the LiDAR
     pillars (a PointNet per pillar, max-pooled over the real ones), or none."""
 
-    def __init__(self, sensor: str, image_size: tuple[int, int], outputs: int) -> None:
+    def __init__(self, sensor: str, image_size: tuple[int, int], outputs: int,
+                 point_scale: tuple[float, ...] = (10.0, 10.0, 10.0)) -> None:
         super().__init__()
         ch = (3, 24, 48, 64, 96)
         self.sensor, feat = sensor, 0
@@ -169,7 +177,8 @@ class RouteProbe(nn.Module):
                                        (nn.Conv2d(ch[i], ch[i + 1], 3, 2, 1), nn.BatchNorm2d(ch[i + 1]), nn.ReLU())])
             feat = ch[-1] * (image_size[0] // 16) * (image_size[1] // 16)
         elif sensor == "lidar":
-            self.points = nn.Sequential(nn.Linear(3, 64), nn.ReLU(), nn.Linear(64, 128))
+            self.register_buffer("point_scale", torch.tensor(point_scale))
+            self.points = nn.Sequential(nn.Linear(len(point_scale), 64), nn.ReLU(), nn.Linear(64, 128))
             self.pillars = nn.Sequential(nn.Linear(128 + 3, 256), nn.ReLU(), nn.Linear(256, 256))
             feat = 256
         self.head = nn.Sequential(nn.Linear(8 + feat, 256), nn.ReLU(), nn.Linear(256, outputs))
@@ -177,16 +186,27 @@ class RouteProbe(nn.Module):
     def forward(self, image, points, centers, mask, status: torch.Tensor) -> torch.Tensor:
         if self.sensor == "camera":
             status = torch.cat([status, self.cnn(image).flatten(1)], dim=1)
-        elif self.sensor == "lidar":  # (B, K, N, 3) points and (B, K, 3) centres in metres, scaled to tens of m
-            pillar = self.points(points / 10).amax(dim=2)
+        elif self.sensor == "lidar":  # (B, K, N, F) points and (B, K, 3) centres in metres, scaled to tens of m
+            pillar = self.points(points / self.point_scale).amax(dim=2)
             pillar = self.pillars(torch.cat([pillar, centers / 30], dim=-1))
             pillar = pillar.masked_fill(~mask[..., None], float("-inf")).amax(dim=1)
             status = torch.cat([status, torch.nan_to_num(pillar, neginf=0.0)], dim=1)
         return self.head(status)
 
 
-def probe(train: list[EvalScene], test: list[EvalScene], image_size: tuple[int, int], seed: int) -> None:
-    """Held-out |error| (m) of the route points: status alone, camera + status, LiDAR + status."""
+def regroup_lidar(split: Split, scenes: list[EvalScene], cfg: FeatureConfig) -> None:
+    """Replaces each scene's LiDAR tokens by `cfg`'s pillars of its raw cloud (all six columns, so c3 = intensity)."""
+    for s in scenes:
+        tok = pillar_group(split.loader[s.token].lidar(), seed=scene_seed(s.token, cfg.seed), **cfg.pillar_kwargs())
+        s.features.update(lidar_points=torch.from_numpy(tok.points), lidar_centers=torch.from_numpy(tok.centers),
+                          lidar_mask=torch.from_numpy(tok.mask))
+
+
+def probe(train: list[EvalScene], test: list[EvalScene], image_size: tuple[int, int], seed: int,
+          sensors: tuple[str, ...] = PROBE_SENSORS, point_features: tuple[str, ...] = ("dx", "dy", "z")) -> None:
+    """Held-out |error| (m) of the route points: status alone, camera + status, LiDAR + status (`sensors` of
+    them). Point features are scaled by 10 m, cloud columns c<k> (the intensity, 0-255) by 100."""
+    point_scale = tuple(100.0 if f.startswith("c") else 10.0 for f in point_features)
     def tensors(scenes):
         def stack(key):
             return torch.stack([s.features[key] for s in scenes])
@@ -198,10 +218,10 @@ def probe(train: list[EvalScene], test: list[EvalScene], image_size: tuple[int, 
     print(f"\n| probe input | {' | '.join(f'lateral error at {d} m' for d in PROBE_DISTANCES)} | "
           f"longitudinal error at {PROBE_DISTANCES[-1]} m | train lateral error at {PROBE_DISTANCES[-1]} m |")
     print("|---" * (len(PROBE_DISTANCES) + 3) + "|")
-    for sensor in ("none", "camera", "lidar"):
+    for sensor in sensors:
         torch.manual_seed(seed)
-        model = schedule.train(RouteProbe(sensor, image_size, 2 * len(PROBE_DISTANCES)), train_t[:-1], train_t[-1],
-                               seed)
+        model = schedule.train(RouteProbe(sensor, image_size, 2 * len(PROBE_DISTANCES), point_scale), train_t[:-1],
+                               train_t[-1], seed)
         with torch.no_grad():
             def err(t):
                 pred = torch.cat([model(*(x[i:i + 64] for x in t[:-1])) for i in range(0, len(t[0]), 64)])
@@ -221,6 +241,15 @@ def main() -> None:
                    help="'+'-joined facts ('' = status only): " + "; ".join(f"{k}: {v}" for k, v in FACTS.items()))
     p.add_argument("--seeds", type=int, nargs="+", default=[0, 1])
     p.add_argument("--probe", action="store_true", help="also run the camera and LiDAR probes (minutes on a CPU)")
+    p.add_argument("--probe-only", action="store_true", help="run the probes and not the privileged MLPs")
+    p.add_argument("--probe-sensors", nargs="+", choices=PROBE_SENSORS, default=list(PROBE_SENSORS))
+    p.add_argument("--lidar-x-range", type=float, nargs=2, metavar=("LO", "HI"), help="LiDAR probe crop ahead (m)")
+    p.add_argument("--lidar-y-range", type=float, nargs=2, metavar=("LO", "HI"), help="LiDAR probe crop to the left (m)")
+    p.add_argument("--lidar-grid", type=int, nargs=2, metavar=("NX", "NY"), help="LiDAR probe pillar grid")
+    p.add_argument("--num-pillars", type=int, help="LiDAR probe pillars (the most populated ones)")
+    p.add_argument("--points-per-pillar", type=int, help="LiDAR probe points per pillar")
+    p.add_argument("--point-features", nargs="+", help="LiDAR probe point features: x y z dx dy dz c<k> (column k of "
+                                                       "the cloud: c3 intensity, c4 ring, c5 lidar id)")
     p.add_argument("--threads", type=int, default=1)
     a = p.parse_args()
     torch.set_num_threads(a.threads)
@@ -229,14 +258,25 @@ def main() -> None:
         for f in facts:
             if f not in FACTS:
                 p.error(f"unknown fact {f!r}; choose from {sorted(FACTS)}")
+    lidar = {k: tuple(v) if isinstance(v, list) else v for k, v in
+             dict(x_range=a.lidar_x_range, y_range=a.lidar_y_range, grid=a.lidar_grid, num_pillars=a.num_pillars,
+                  points_per_pillar=a.points_per_pillar, pillar_features=a.point_features).items() if v is not None}
+    lidar_cfg = FeatureConfig.preset("tiny", **lidar)
     model_cfg = MojitoConfig.preset("tiny")
-    train = eval_scenes(Split(a.train_world, "train"), model_cfg, progress=False)
-    test = eval_scenes(Split(a.test_world, "test"), model_cfg, progress=False)
-    hard = hard_subset(test, evaluate(ConstantVelocityAgent(), test, "cv"))
-    print(f"{len(train)} training scenes; {len(test)} held-out scenes, {len(hard)} navtest-style (PDMS in %)\n")
-    oracle(train, test, hard, variants, a.seeds, Schedule())
-    if a.probe:
-        probe(train, test, model_cfg.image_size, a.seeds[0])
+    train_split, test_split = Split(a.train_world, "train"), Split(a.test_world, "test")
+    train = eval_scenes(train_split, model_cfg, progress=False)
+    test = eval_scenes(test_split, model_cfg, progress=False)
+    print(f"{len(train)} training scenes; {len(test)} held-out scenes")
+    if not a.probe_only:
+        hard = hard_subset(test, evaluate(ConstantVelocityAgent(), test, "cv"))
+        print(f"{len(hard)} navtest-style held-out scenes (PDMS in %)\n")
+        oracle(train, test, hard, variants, a.seeds, Schedule())
+    if a.probe or a.probe_only:
+        if lidar and "lidar" in a.probe_sensors:
+            regroup_lidar(train_split, train, lidar_cfg)
+            regroup_lidar(test_split, test, lidar_cfg)
+        print(f"LiDAR probe tokens: {lidar_cfg.pillar_kwargs()}")
+        probe(train, test, model_cfg.image_size, a.seeds[0], tuple(a.probe_sensors), lidar_cfg.pillar_features)
 
 
 if __name__ == "__main__":
