@@ -244,7 +244,8 @@ def main() -> None:
     p.add_argument("--probe-only", action="store_true", help="run the probes and not the privileged MLPs")
     p.add_argument("--probe-sensors", nargs="+", choices=PROBE_SENSORS, default=list(PROBE_SENSORS))
     p.add_argument("--lidar-x-range", type=float, nargs=2, metavar=("LO", "HI"), help="LiDAR probe crop ahead (m)")
-    p.add_argument("--lidar-y-range", type=float, nargs=2, metavar=("LO", "HI"), help="LiDAR probe crop to the left (m)")
+    p.add_argument("--lidar-y-range", type=float, nargs=2, metavar=("LO", "HI"),
+                   help="LiDAR probe lateral crop (m, y to the left)")
     p.add_argument("--lidar-grid", type=int, nargs=2, metavar=("NX", "NY"), help="LiDAR probe pillar grid")
     p.add_argument("--num-pillars", type=int, help="LiDAR probe pillars (the most populated ones)")
     p.add_argument("--points-per-pillar", type=int, help="LiDAR probe points per pillar")
