@@ -11,8 +11,9 @@ lanes beside it, the nearest red light. Every variant is scored with `mojito.eva
 navtest-style scenes (constant velocity PDMS < 0.8). A fact's gain over the plain MLP is what a planner of
 this kind gains from perceiving that fact perfectly, on that much training data.
 
-Probe part (--probe): can the camera strip, or the LiDAR pillars, tell where the route goes? A small CNN (or a
-PointNet over the pillars) regresses the route points 10-40 m ahead from that sensor and the status; its
+Probe part (--probe): can the camera strip, or the LiDAR (its pillars, or a bird's-eye raster of its cloud), tell
+where the route goes? A small CNN (or a PointNet over the pillars) regresses the route points 10-40 m ahead from
+that sensor and the status; its
 held-out error is compared with an MLP on the status alone. Error below the status-only one means the
 sensor's road cue transfers to unseen logs. The LiDAR probe reads the tiny model's pillars unless a --lidar-*,
 --num-pillars, --points-per-pillar or --point-features option asks for other ones: those are grouped for the
@@ -48,7 +49,8 @@ FACTS = {  # name -> inputs it adds
 }
 ROUTE_DISTANCES = {"route": (5, 10, 15, 20, 30, 40), "route_near": (5, 10, 15, 20), "route_far": (30, 40)}
 PROBE_DISTANCES = (10, 20, 30, 40)
-PROBE_SENSORS = ("none", "camera", "lidar")
+PROBE_SENSORS = ("none", "camera", "lidar", "lidar_bev")
+BEV_CELLS = 64  # the "lidar_bev" probe's LiDAR raster: cells per side over its crop
 NONE = 3.0  # "nothing within 60 m": the normalised distance of an absent object
 COLUMNS = ("NC", "v1_no_at_fault_collisions"), ("DAC", "v1_drivable_area_compliance"), \
     ("TTC", "v1_time_to_collision_within_bound"), ("EP", "v1_ego_progress"), ("PDMS", "v1_score")
@@ -165,17 +167,19 @@ def oracle(train: list[EvalScene], test: list[EvalScene], hard: list[int], varia
 
 class RouteProbe(nn.Module):
     """Route points from the status and one sensor: the camera strip (4 stride-2 conv layers), the LiDAR
-    pillars (a PointNet per pillar, max-pooled over the real ones), or none."""
+    pillars (a PointNet per pillar, max-pooled over the real ones), a LiDAR raster in bird's-eye view (the
+    camera's CNN over point count, mean intensity and top height per cell), or none."""
 
     def __init__(self, sensor: str, image_size: tuple[int, int], outputs: int,
                  point_scale: tuple[float, ...] = (10.0, 10.0, 10.0)) -> None:
         super().__init__()
         ch = (3, 24, 48, 64, 96)
         self.sensor, feat = sensor, 0
-        if sensor == "camera":
+        if sensor in ("camera", "lidar_bev"):
             self.cnn = nn.Sequential(*[m for i in range(4) for m in
                                        (nn.Conv2d(ch[i], ch[i + 1], 3, 2, 1), nn.BatchNorm2d(ch[i + 1]), nn.ReLU())])
-            feat = ch[-1] * (image_size[0] // 16) * (image_size[1] // 16)
+            h, w = image_size if sensor == "camera" else (BEV_CELLS, BEV_CELLS)
+            feat = ch[-1] * (h // 16) * (w // 16)
         elif sensor == "lidar":
             self.register_buffer("point_scale", torch.tensor(point_scale))
             self.points = nn.Sequential(nn.Linear(len(point_scale), 64), nn.ReLU(), nn.Linear(64, 128))
@@ -183,9 +187,9 @@ class RouteProbe(nn.Module):
             feat = 256
         self.head = nn.Sequential(nn.Linear(8 + feat, 256), nn.ReLU(), nn.Linear(256, outputs))
 
-    def forward(self, image, points, centers, mask, status: torch.Tensor) -> torch.Tensor:
-        if self.sensor == "camera":
-            status = torch.cat([status, self.cnn(image).flatten(1)], dim=1)
+    def forward(self, image, points, centers, mask, bev, status: torch.Tensor) -> torch.Tensor:
+        if self.sensor in ("camera", "lidar_bev"):
+            status = torch.cat([status, self.cnn(image if self.sensor == "camera" else bev).flatten(1)], dim=1)
         elif self.sensor == "lidar":  # (B, K, N, F) points and (B, K, 3) centres in metres, scaled to tens of m
             pillar = self.points(points / self.point_scale).amax(dim=2)
             pillar = self.pillars(torch.cat([pillar, centers / 30], dim=-1))
@@ -202,6 +206,30 @@ def regroup_lidar(split: Split, scenes: list[EvalScene], cfg: FeatureConfig) -> 
                           lidar_mask=torch.from_numpy(tok.mask))
 
 
+def lidar_raster(cloud: np.ndarray, x_range: tuple[float, float], y_range: tuple[float, float]) -> np.ndarray:
+    """(3, BEV_CELLS, BEV_CELLS) of a (P, >= 4) cloud over the crop: log(1 + points), mean intensity / 100 and
+    the top height / 3 m of each cell (rows ahead, columns to the left); 0 where a cell is empty."""
+    (x0, x1), (y0, y1) = x_range, y_range
+    row = np.floor((cloud[:, 0] - x0) / (x1 - x0) * BEV_CELLS).astype(np.int64)
+    col = np.floor((cloud[:, 1] - y0) / (y1 - y0) * BEV_CELLS).astype(np.int64)
+    keep = (row >= 0) & (row < BEV_CELLS) & (col >= 0) & (col < BEV_CELLS)
+    cell, pts = row[keep] * BEV_CELLS + col[keep], cloud[keep]
+    size = BEV_CELLS * BEV_CELLS
+    count = np.bincount(cell, minlength=size)
+    intensity = np.bincount(cell, weights=pts[:, 3], minlength=size) / np.maximum(count, 1) / 100
+    top = np.full(size, -np.inf)
+    np.maximum.at(top, cell, pts[:, 2])
+    top = np.where(count > 0, top / 3, 0.0)
+    return np.stack([np.log1p(count), intensity, top]).reshape(3, BEV_CELLS, BEV_CELLS).astype(np.float32)
+
+
+def rasterize_lidar(split: Split, scenes: list[EvalScene], x_range: tuple[float, float],
+                    y_range: tuple[float, float]) -> None:
+    """Adds each scene's `lidar_raster` of its raw cloud as the feature "lidar_bev"."""
+    for s in scenes:
+        s.features["lidar_bev"] = torch.from_numpy(lidar_raster(split.loader[s.token].lidar(), x_range, y_range))
+
+
 def probe(train: list[EvalScene], test: list[EvalScene], image_size: tuple[int, int], seed: int,
           sensors: tuple[str, ...] = PROBE_SENSORS, point_features: tuple[str, ...] = ("dx", "dy", "z")) -> None:
     """Held-out |error| (m) of the route points: status alone, camera + status, LiDAR + status (`sensors` of
@@ -210,8 +238,9 @@ def probe(train: list[EvalScene], test: list[EvalScene], image_size: tuple[int, 
     def tensors(scenes):
         def stack(key):
             return torch.stack([s.features[key] for s in scenes])
+        bev = stack("lidar_bev") if "lidar_bev" in scenes[0].features else torch.zeros(len(scenes), 1)
         return (stack("image").float(), stack("lidar_points").float(), stack("lidar_centers").float(),
-                stack("lidar_mask").bool(), stack("status").float(),
+                stack("lidar_mask").bool(), bev, stack("status").float(),
                 torch.from_numpy(np.stack([route_points(s.scene, PROBE_DISTANCES) for s in scenes])).flatten(1))
     train_t, test_t = tensors(train), tensors(test)
     schedule = Schedule(batch_size=32)
@@ -276,6 +305,10 @@ def main() -> None:
         if lidar and "lidar" in a.probe_sensors:
             regroup_lidar(train_split, train, lidar_cfg)
             regroup_lidar(test_split, test, lidar_cfg)
+        if "lidar_bev" in a.probe_sensors:  # over the LiDAR crop asked for, else 64 m ahead and 32 m to each side
+            crop = (a.lidar_x_range or (0.0, 64.0), a.lidar_y_range or (-32.0, 32.0))
+            rasterize_lidar(train_split, train, *crop)
+            rasterize_lidar(test_split, test, *crop)
         print(f"LiDAR probe tokens: {lidar_cfg.pillar_kwargs()}")
         probe(train, test, model_cfg.image_size, a.seeds[0], tuple(a.probe_sensors), lidar_cfg.pillar_features)
 
