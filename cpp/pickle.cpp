@@ -178,14 +178,9 @@ class Machine {
           i += 2;
           break;
         case 0x8a:  // LONG1
-        case 0x8b: {  // LONG4
-          const std::size_t width = code == 0x8a ? 1 : 4;
-          const std::size_t len = little(i, width);
-          i += width;
-          push(long_from_bytes(span(i, len)));
-          i += len;
+        case 0x8b:  // LONG4
+          push(long_from_bytes(counted(i, code == 0x8a ? 1 : 4)));
           break;
-        }
         case 'G': {  // BINFLOAT, big-endian
           std::uint64_t bits = 0;
           for (std::size_t k = 0; k < 8; ++k) bits = (bits << 8) | static_cast<unsigned char>(byte(i + k));
@@ -198,36 +193,24 @@ class Machine {
         case 0x8c:  // SHORT_BINUNICODE
         case 'X':   // BINUNICODE
         case 0x8d: {  // BINUNICODE8
-          const std::size_t width = code == 0x8c ? 1 : code == 'X' ? 4 : 8;
-          const std::size_t len = little(i, width);
-          i += width;
-          const std::string_view s = span(i, len);
-          push(steal(PyUnicode_DecodeUTF8(s.data(), static_cast<Py_ssize_t>(len), "surrogatepass")));
-          i += len;
+          const std::string_view s = counted(i, code == 0x8c ? 1 : code == 'X' ? 4 : 8);
+          push(steal(PyUnicode_DecodeUTF8(s.data(), static_cast<Py_ssize_t>(s.size()), "surrogatepass")));
           break;
         }
         case 'C':     // SHORT_BINBYTES
         case 'B':     // BINBYTES
         case 0x8e:    // BINBYTES8
         case 0x96: {  // BYTEARRAY8
-          const std::size_t width = code == 'C' ? 1 : code == 'B' ? 4 : 8;
-          const std::size_t len = little(i, width);
-          i += width;
-          const std::string_view s = span(i, len);
-          const auto size = static_cast<Py_ssize_t>(len);
+          const std::string_view s = counted(i, code == 'C' ? 1 : code == 'B' ? 4 : 8);
+          const auto size = static_cast<Py_ssize_t>(s.size());
           push(steal(code == 0x96 ? PyByteArray_FromStringAndSize(s.data(), size)
                                   : PyBytes_FromStringAndSize(s.data(), size)));
-          i += len;
           break;
         }
         case 'U':    // SHORT_BINSTRING (Python 2's str, read as ASCII text as CPython does)
         case 'T': {  // BINSTRING
-          const std::size_t width = code == 'U' ? 1 : 4;
-          const std::size_t len = little(i, width);
-          i += width;
-          const std::string_view s = span(i, len);
-          push(steal(PyUnicode_DecodeASCII(s.data(), static_cast<Py_ssize_t>(len), "strict")));
-          i += len;
+          const std::string_view s = counted(i, code == 'U' ? 1 : 4);
+          push(steal(PyUnicode_DecodeASCII(s.data(), static_cast<Py_ssize_t>(s.size()), "strict")));
           break;
         }
         case 'I':  // INT ("00" and "01" are False and True)
@@ -331,13 +314,9 @@ class Machine {
           add_items(stack_[k - 1].obj, k);
           break;
         }
-        case 'c': {  // GLOBAL
-          const std::string module(line(i));
-          const std::string name(line(i));
-          push_global(steal(PyUnicode_DecodeUTF8(module.data(), static_cast<Py_ssize_t>(module.size()), "strict")),
-                      steal(PyUnicode_DecodeUTF8(name.data(), static_cast<Py_ssize_t>(name.size()), "strict")));
+        case 'c':  // GLOBAL
+          push_global_named(i);
           break;
-        }
         case 0x93: {  // STACK_GLOBAL
           Entry name = pop();
           Entry module = pop();
@@ -372,12 +351,8 @@ class Machine {
           break;
         }
         case 'i': {  // INST: a class named inline, its arguments above the mark
-          const std::string module(line(i));
-          const std::string name(line(i));
-          const std::size_t k = pop_mark();
-          py::object args = take_tuple(k);
-          push_global(steal(PyUnicode_DecodeUTF8(module.data(), static_cast<Py_ssize_t>(module.size()), "strict")),
-                      steal(PyUnicode_DecodeUTF8(name.data(), static_cast<Py_ssize_t>(name.size()), "strict")));
+          py::object args = take_tuple(pop_mark());
+          push_global_named(i);
           Entry cls = pop();
           instantiate(cls, args);
           break;
@@ -441,6 +416,13 @@ class Machine {
   std::string_view span(std::size_t at, std::size_t len) const {
     if (at > data_.size() || len > data_.size() - at) malformed("pickle data was truncated");
     return data_.substr(at, len);
+  }
+  /// The data of an opcode whose argument is a `width`-byte length, then that many bytes; `at` moves past it.
+  std::string_view counted(std::size_t& at, std::size_t width) const {
+    const std::size_t len = little(at, width);
+    const std::string_view s = span(at + width, len);
+    at += width + len;
+    return s;
   }
   std::string_view line(std::size_t& at) const {
     const std::size_t end = data_.find('\n', at);
@@ -639,6 +621,15 @@ class Machine {
                     " (a pickle is code; only what these files hold is allowed)"};
     }
     push(py::reinterpret_borrow<py::object>(found));
+  }
+
+  /// GLOBAL and INST: the module and the name on two lines from `at` (UTF-8, as CPython reads them).
+  void push_global_named(std::size_t& at) {
+    const auto text = [](std::string_view s) {
+      return steal(PyUnicode_DecodeUTF8(s.data(), static_cast<Py_ssize_t>(s.size()), "strict"));
+    };
+    const py::object module = text(line(at));
+    push_global(module, text(line(at)));
   }
 
   void push_call(const Entry& callable, const py::object& args) {
@@ -865,7 +856,8 @@ class Machine {
       }
     }
     if (!ok)
-      throw Refusal{"numpy array shape " + show(shape) + " is not a tuple of at most 32 sizes in 0.." +
+      throw Refusal{"numpy array shape " + show(shape) + " is not a tuple of at most " + std::to_string(kMaxNdim) +
+                    " sizes in 0.." +
                     std::to_string(limit_)};
     if (over && total != 0)
       throw Refusal{"numpy array shape " + show(shape) + " holds more than " + std::to_string(limit_) + " elements"};

@@ -7,7 +7,6 @@ with `UnsafeCacheError`: a pickle is a program.
 from __future__ import annotations
 
 import functools
-import gc
 from pathlib import Path
 from typing import Any
 
@@ -145,13 +144,4 @@ def cache_globals() -> dict[tuple[str, str], Any]:
 def read_records(path: str | Path) -> Any:
     """The records of a metric-cache file (xz-compressed pickle), through the memory-safe restricted unpickler:
     any global but the table's is refused with `UnsafeCacheError`, every other defect is a ValueError."""
-    # a cache is some 10^4 small objects that all stay alive: the cyclic collector's passes over them while
-    # they are created find nothing, so it pauses meanwhile (re-enabled only if it was on)
-    was_enabled = gc.isenabled()
-    gc.disable()
-    try:
-        return read_pickle_file(path, allowed=cache_globals(), what="NAVSIM metric cache",
-                                max_bytes=METRIC_CACHE_MAX_BYTES)
-    finally:
-        if was_enabled:
-            gc.enable()
+    return read_pickle_file(path, allowed=cache_globals(), what="NAVSIM metric cache", max_bytes=METRIC_CACHE_MAX_BYTES)
